@@ -1,0 +1,1 @@
+"""Command-line commands: one module per `i2pbench` command."""

@@ -1,0 +1,1 @@
+"""Protocol files (TOML), one per paper table."""
