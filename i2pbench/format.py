@@ -5,7 +5,11 @@ One row is one image-to-point-cloud sample. Column names and types are a public 
 
 from __future__ import annotations
 
+import functools
+import io
+
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 FORMAT_VERSION = 1
 METADATA_KEY = b"i2pbench"
@@ -57,6 +61,11 @@ def sample_id(dataset: str, scene: str, sequence: str, frame: int) -> str:
     return f"{dataset}/{scene}/{sequence}/{int(frame)}"
 
 
+@functools.cache
 def column_compression() -> dict[str, str]:
-    """Per-column Parquet compression: media stored as is, everything else zstd."""
-    return {name: ("NONE" if name in MEDIA_COLUMNS else "ZSTD") for name in SAMPLE_SCHEMA.names}
+    """Per-leaf-column Parquet compression: media stored as is, everything else zstd."""
+    buffer = io.BytesIO()
+    pq.write_table(SAMPLE_SCHEMA.empty_table(), buffer)
+    leaves = pq.ParquetFile(io.BytesIO(buffer.getvalue())).schema
+    paths = [leaves.column(k).path for k in range(len(leaves))]
+    return {path: ("NONE" if path.split(".")[0] in MEDIA_COLUMNS else "ZSTD") for path in paths}

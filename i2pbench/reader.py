@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -66,6 +68,24 @@ def find_parts(root: str | os.PathLike, datasets=None, scenes=None) -> list[Path
     return parts
 
 
+@functools.cache
+def _decode_pool() -> ThreadPoolExecutor:
+    """Threads for PNG decoding (OpenCV releases the GIL, so samples decode in parallel)."""
+    return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="i2pbench-decode")
+
+
+def _decode_media(image: bytes, depth: bytes | None, seg2d: bytes | None):
+    """Decoded (image, depth, seg2d) of one row, or the ImageDecodeError that stopped it."""
+    try:
+        return (
+            imageio.decode_rgb(image),
+            None if depth is None else imageio.decode_gray16(depth),
+            None if seg2d is None else imageio.decode_gray16(seg2d),
+        )
+    except imageio.ImageDecodeError as exc:
+        return exc
+
+
 def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>") -> list[Sample]:
     """Decode Arrow rows with SAMPLE_SCHEMA into samples, checking array lengths."""
     col = {name: batch.column(name) for name in batch.schema.names}
@@ -77,18 +97,19 @@ def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>"
     colors = split_list(col["colors"], (3,))
     seg3d = split_list(col["seg3d"])
     edges = split_struct_list(col["edges"], EDGE_DTYPE)
-    plain = {name: col[name].to_pylist() for name in ("dataset", "scene", "sequence", "frame", "split", "image", "image_width", "image_height", "depth", "depth_scale", "overlap", "seg2d", "source")}
+    plain = {name: col[name].to_pylist() for name in ("dataset", "scene", "sequence", "frame", "split", "image_width", "image_height", "depth_scale", "overlap", "source")}
+    media = list(_decode_pool().map(_decode_media, col["image"].to_pylist(), col["depth"].to_pylist(), col["seg2d"].to_pylist()))
     samples = []
     for k in range(n):
         sid = ids[k]
         where = f"{path}: sample {sid}"
+        if isinstance(media[k], imageio.ImageDecodeError):
+            raise FormatError(f"{where}: {media[k]}")
+        image, depth, seg2d = media[k]
         try:
-            image = imageio.decode_rgb(plain["image"][k])
-            depth = None if plain["depth"][k] is None else imageio.decode_gray16(plain["depth"][k])
-            seg2d = None if plain["seg2d"][k] is None else imageio.decode_gray16(plain["seg2d"][k])
             source = json.loads(plain["source"][k]) if plain["source"][k] else {}
-        except (imageio.ImageDecodeError, json.JSONDecodeError) as exc:
-            raise FormatError(f"{where}: {exc}") from None
+        except json.JSONDecodeError as exc:
+            raise FormatError(f"{where}: source is not JSON ({exc})") from None
         h, w = plain["image_height"][k], plain["image_width"][k]
         if image.shape[:2] != (h, w):
             raise FormatError(f"{where}: image is {image.shape[1]}x{image.shape[0]}, columns say {w}x{h}")

@@ -32,6 +32,9 @@ log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 ROW_GROUP_SIZE = 64
+DICTIONARY_COLUMNS = ("dataset", "scene", "sequence", "split")
+# Byte-stream-split makes the float cloud both smaller and faster to decode than plain encoding.
+FLOAT_LEAVES = ("points.list.element.list.element",)
 PART_BYTES = 256 * 1024 * 1024
 
 
@@ -119,7 +122,11 @@ class PartWriter:
             path = self.scene_dir / f".part-{len(self._temp_parts):05d}.parquet.tmp"
             self._temp_parts.append(path)
             self._writer = pq.ParquetWriter(
-                path, table.schema, compression=column_compression(), use_dictionary=["dataset", "scene", "sequence", "split"]
+                path,
+                table.schema,
+                compression=column_compression(),
+                use_dictionary=list(DICTIONARY_COLUMNS),
+                use_byte_stream_split=list(FLOAT_LEAVES),
             )
             self._written = 0
         self._writer.write_table(table, row_group_size=ROW_GROUP_SIZE)

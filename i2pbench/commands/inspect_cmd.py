@@ -1,0 +1,27 @@
+"""`i2pbench inspect DATA`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def main(
+    data: Path = typer.Argument(..., help="Data root."),
+    dataset: list[str] = typer.Option(None, "--dataset", help="Only these datasets (repeatable)."),
+    csv: Path = typer.Option(None, "--csv", help="Also write the table as CSV here."),
+) -> None:
+    """A table per dataset/scene/split: samples, mean points, mean overlap, and 3D segments, edges per
+    segment and mean best edge IoU when the data is segmented."""
+    from tabulate import tabulate
+
+    from ..dataset_stats import sample_table, scene_summary
+
+    summary = scene_summary(sample_table(data, datasets=dataset or None))
+    if summary.empty:
+        typer.secho(f"{data}: no samples", fg="red", err=True)
+        raise typer.Exit(1)
+    typer.echo(tabulate(summary, headers="keys", tablefmt="github", showindex=False, floatfmt=".3f"))
+    if csv:
+        summary.to_csv(csv, index=False)

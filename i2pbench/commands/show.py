@@ -1,0 +1,28 @@
+"""`i2pbench show DATA SAMPLE_ID --out FILE.png`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def main(
+    data: Path = typer.Argument(..., help="Data root."),
+    sample_id: str = typer.Argument(..., help="Sample id, dataset/scene/sequence/frame."),
+    out: Path = typer.Option(..., "--out", help="PNG to write."),
+    max_points: int = typer.Option(50000, help="Draw at most this many points (seeded subsample)."),
+) -> None:
+    """Draw the image with the cloud projected by the GT pose, coloured by depth (and the 2D/3D
+    segments and their edges when the sample has them)."""
+    from ..reader import SampleReader
+    from ..visualize import render_sample
+
+    reader = SampleReader(data, sample_ids=[sample_id])
+    try:
+        sample = reader.get(sample_id)
+    except KeyError as exc:
+        typer.secho(str(exc.args[0]), fg="red", err=True)
+        raise typer.Exit(1)
+    render_sample(sample, out, max_points=max_points)
+    typer.echo(f"wrote {out}")

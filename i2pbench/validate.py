@@ -1,0 +1,168 @@
+"""Checks a data root against the I2P sample format: schema, lengths, poses, clouds, intrinsics,
+recomputed overlap, and manifest hashes."""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .format import SAMPLE_SCHEMA, SPLITS
+from .geometry import is_rigid, overlap_ratio
+from .reader import FormatError, decode_batch, find_parts, part_metadata
+from .sample import Sample
+from .store import MANIFEST, read_manifest, sha256_file
+
+OVERLAP_TOLERANCE = 0.01
+
+
+@dataclass
+class ValidationReport:
+    """Errors (each naming a file or sample), warnings, and counts of what was checked."""
+
+    errors: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    parts: int = 0
+    samples: int = 0
+    per_dataset: Counter = field(default_factory=Counter)
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+
+def intrinsics_problem(K: np.ndarray, width: int, height: int) -> str | None:
+    """Why K is not a sane pinhole matrix for a width x height image, or None."""
+    if not np.isfinite(K).all():
+        return "intrinsics are not finite"
+    if not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0:
+        return f"intrinsics last row / lower triangle are not [0 0 1] / 0: {K.tolist()}"
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        return f"focal lengths must be positive: fx={K[0, 0]}, fy={K[1, 1]}"
+    if not (-0.5 <= K[0, 2] <= width - 0.5 and -0.5 <= K[1, 2] <= height - 0.5):
+        return f"principal point ({K[0, 2]}, {K[1, 2]}) outside the {width}x{height} image"
+    return None
+
+
+def sample_problems(sample: Sample) -> list[str]:
+    """Everything wrong with one decoded sample."""
+    problems = []
+    if sample.split not in SPLITS:
+        problems.append(f"split {sample.split!r} is not one of {SPLITS}")
+    if not is_rigid(sample.T_cam_from_cloud):
+        problems.append("T_cam_from_cloud is not a finite rigid transform")
+    if len(sample.points) == 0:
+        problems.append("the cloud is empty")
+    elif not np.isfinite(sample.points).all():
+        problems.append("the cloud has non-finite points")
+    k_problem = intrinsics_problem(sample.intrinsics, sample.width, sample.height)
+    if k_problem:
+        problems.append(k_problem)
+    if sample.depth is not None and not sample.depth_scale > 0:
+        problems.append(f"depth_scale must be positive, is {sample.depth_scale}")
+    if not problems and len(sample.points):
+        recomputed = overlap_ratio(sample.points, sample.T_cam_from_cloud, sample.intrinsics, sample.width, sample.height, sample.depth_m)
+        if not abs(recomputed - sample.overlap) <= OVERLAP_TOLERANCE:
+            problems.append(f"stored overlap {sample.overlap:.4f} differs from recomputed {recomputed:.4f}")
+    problems.extend(graph_problems(sample))
+    return problems
+
+
+def graph_problems(sample: Sample) -> list[str]:
+    """Inconsistencies between seg2d, seg3d and edges."""
+    if sample.edges is None:
+        return []
+    if sample.seg2d is None or sample.seg3d is None:
+        return ["edges are present without seg2d and seg3d"]
+    problems = []
+    ids2d, ids3d = set(np.unique(sample.seg2d).tolist()) - {0}, set(np.unique(sample.seg3d).tolist()) - {-1}
+    unknown = [(int(e["i"]), int(e["j"])) for e in sample.edges if e["i"] not in ids2d or e["j"] not in ids3d]
+    if unknown:
+        problems.append(f"{len(unknown)} edges name segments that do not exist, e.g. {unknown[0]}")
+    iou = sample.edges["iou"]
+    if len(iou) and not ((iou > 0) & (iou <= 1)).all():
+        problems.append("edge IoUs must lie in (0, 1]")
+    return problems
+
+
+def check_schema(path: Path, schema: pa.Schema) -> list[str]:
+    """Columns whose type differs from SAMPLE_SCHEMA."""
+    out = []
+    for f in SAMPLE_SCHEMA:
+        if f.name in schema.names and not schema.field(f.name).type.equals(f.type):
+            out.append(f"{path}: column {f.name} is {schema.field(f.name).type}, expected {f.type}")
+    return out
+
+
+def validate_part(path: Path, report: ValidationReport, seen_ids: set[str]) -> None:
+    """Check one part file row by row, adding what is wrong to the report."""
+    try:
+        part_metadata(path)
+        handle = pq.ParquetFile(path)
+    except (FormatError, OSError, pa.ArrowException) as exc:
+        report.errors.append(str(exc))
+        return
+    report.errors.extend(check_schema(path, handle.schema_arrow))
+    report.parts += 1
+    for group in range(handle.num_row_groups):
+        try:
+            table = handle.read_row_group(group)
+        except (OSError, pa.ArrowException) as exc:
+            report.errors.append(f"{path}: row group {group} is unreadable ({exc})")
+            continue
+        for k in range(table.num_rows):
+            row = table.slice(k, 1)
+            sid = row["sample_id"][0].as_py()
+            report.samples += 1
+            try:
+                sample = decode_batch(row, path)[0]
+            except FormatError as exc:
+                report.errors.append(str(exc))
+                continue
+            report.per_dataset[sample.dataset] += 1
+            if sid in seen_ids:
+                report.errors.append(f"{path}: sample {sid}: duplicate sample_id")
+            seen_ids.add(sid)
+            report.errors.extend(f"{path}: sample {sid}: {p}" for p in sample_problems(sample))
+
+
+def validate_manifest(dataset_dir: Path, parts: list[Path], report: ValidationReport) -> None:
+    """Compare a dataset's parts with its manifest (absent manifest: a warning)."""
+    manifest = read_manifest(dataset_dir)
+    if manifest is None:
+        report.warnings.append(f"{dataset_dir}: no {MANIFEST} (written by another tool?); hashes not checked")
+        return
+    listed = {}
+    for scene, entry in manifest.get("scenes", {}).items():
+        listed.update(entry.get("files", {}))
+    for rel, digest in listed.items():
+        path = dataset_dir / rel
+        if not path.exists():
+            report.errors.append(f"{path}: listed in {MANIFEST} but missing")
+        elif sha256_file(path) != digest:
+            report.errors.append(f"{path}: SHA-256 differs from {MANIFEST}")
+    for part in parts:
+        if str(part.relative_to(dataset_dir)) not in listed:
+            report.errors.append(f"{part}: not listed in {dataset_dir / MANIFEST}")
+
+
+def validate_data(root: str | os.PathLike) -> ValidationReport:
+    """Validate every part under a data root (or one part file)."""
+    root = Path(root)
+    report = ValidationReport()
+    parts = find_parts(root)
+    if not parts:
+        report.errors.append(f"{root}: no part-*.parquet files found")
+        return report
+    seen: set[str] = set()
+    for part in parts:
+        validate_part(part, report, seen)
+    if root.is_dir():
+        for dataset_dir in sorted({p.parent.parent for p in parts}):
+            validate_manifest(dataset_dir, [p for p in parts if p.parent.parent == dataset_dir], report)
+    return report
