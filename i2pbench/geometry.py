@@ -30,8 +30,11 @@ def invert(T: np.ndarray) -> np.ndarray:
 def transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 rigid transform to Nx3 points (result in the points' float dtype)."""
     points = np.asarray(points)
-    out = points @ T[:3, :3].T.astype(points.dtype) + T[:3, 3].astype(points.dtype)
-    return out.astype(points.dtype, copy=False)
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.empty_like(points)
+    for k in range(3):  # explicit rows: faster than a BLAS call on N x 3 and free of its threading
+        out[:, k] = R[k, 0] * points[:, 0] + R[k, 1] * points[:, 1] + R[k, 2] * points[:, 2] + t[k]
+    return out
 
 
 def is_rigid(T: np.ndarray, tol: float = 1e-4) -> bool:
@@ -55,10 +58,11 @@ def rotation_angle_deg(R: np.ndarray) -> float:
 
 def project(points_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates (N,2: u, v) and depths z of camera-frame points (z <= 0 gives inf pixels)."""
-    z = points_cam[:, 2].astype(np.float64)
+    x, y, z = (points_cam[:, k].astype(np.float64) for k in range(3))
+    uv = np.empty((len(points_cam), 2))
     with np.errstate(divide="ignore", invalid="ignore"):
-        uvw = points_cam.astype(np.float64) @ K.T
-        uv = uvw[:, :2] / z[:, None]
+        uv[:, 0] = (K[0, 0] * x + K[0, 1] * y) / z + K[0, 2]
+        uv[:, 1] = K[1, 1] * y / z + K[1, 2]
     uv[z <= 0] = np.inf
     return uv, z
 
@@ -100,8 +104,10 @@ def zbuffer(points_cam: np.ndarray, K: np.ndarray, width: int, height: int, spla
     uv, z = project(points_cam, K)
     col, row, inside = pixel_index(uv, width, height)
     buf = np.full(height * width, np.inf, np.float32)
-    flat = row[inside] * width + col[inside]
-    np.minimum.at(buf, flat, z[inside].astype(np.float32))
+    flat, depth = row[inside] * width + col[inside], z[inside].astype(np.float32)
+    order = np.argsort(depth, kind="stable")
+    pixels, first = np.unique(flat[order], return_index=True)  # nearest point per pixel
+    buf[pixels] = depth[order][first]
     buf = buf.reshape(height, width)
     if splat_radius > 0:
         size = 2 * splat_radius + 1

@@ -181,14 +181,28 @@ class SampleReader:
     def __len__(self) -> int:
         return len(self.index())
 
-    def __iter__(self) -> Iterator[Sample]:
+    def _read_group(self, part: Path, group: int) -> pa.Table:
+        try:
+            return self._filter(pq.ParquetFile(part).read_row_group(group))
+        except (OSError, pa.ArrowException) as exc:
+            raise FormatError(f"{part}: row group {group} is unreadable ({exc})") from None
+
+    def _groups(self) -> Iterator[tuple[Path, int]]:
         for part in self.parts:
-            handle = pq.ParquetFile(part)
-            for g in range(handle.num_row_groups):
-                try:
-                    table = self._filter(handle.read_row_group(g))
-                except (OSError, pa.ArrowException) as exc:
-                    raise FormatError(f"{part}: row group {g} is unreadable ({exc})") from None
+            try:
+                groups = pq.ParquetFile(part).num_row_groups
+            except (OSError, pa.ArrowException) as exc:
+                raise FormatError(f"{part}: not a readable Parquet file ({exc})") from None
+            yield from ((part, g) for g in range(groups))
+
+    def __iter__(self) -> Iterator[Sample]:
+        """Samples in storage order; the next row group is read in the background while one decodes."""
+        groups = list(self._groups())
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="i2pbench-prefetch") as prefetch:
+            pending = prefetch.submit(self._read_group, *groups[0]) if groups else None
+            for k, (part, _) in enumerate(groups):
+                table = pending.result()
+                pending = prefetch.submit(self._read_group, *groups[k + 1]) if k + 1 < len(groups) else None
                 if table.num_rows:
                     yield from decode_batch(table, part)
 

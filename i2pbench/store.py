@@ -108,7 +108,11 @@ class PartWriter:
         self.count = 0
 
     def add(self, sample: Sample) -> None:
-        self._rows.append(sample_to_row(sample))
+        self.add_row(sample_to_row(sample))
+
+    def add_row(self, row: dict[str, Any]) -> None:
+        """Queue one sample already encoded by `sample_to_row` (e.g. in a worker process)."""
+        self._rows.append(row)
         self.count += 1
         if len(self._rows) >= ROW_GROUP_SIZE:
             self._flush()
@@ -169,6 +173,11 @@ class SceneWriter:
         """Write one sample."""
         self.parts.add(sample)
         self.splits[sample.split] += 1
+
+    def add_row(self, row: dict[str, Any]) -> None:
+        """Write one sample already encoded by `sample_to_row`, so that encoding can run in workers."""
+        self.parts.add_row(row)
+        self.splits[row["split"]] += 1
 
     def skip(self, frame: Any, path: str | os.PathLike | None, reason: str, detail: str = "") -> None:
         """Record a frame that was left out: `reason` is a short code (e.g. `missing_pose`), `detail` the message."""
