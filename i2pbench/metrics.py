@@ -1,0 +1,102 @@
+"""Registration metrics as defined by 2D3D-MATR (REFERENCE.md section 2), per sample.
+
+All distances are returned in metres. A sample whose cloud was rescaled at conversion time (KITTI with
+`--max-depth-scale`) stores `cloud_scale` in `sample.source` (stored cloud units = metres * cloud_scale,
+translations of its poses likewise); `metric_scale` turns stored units back into metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .geometry import lookup_depth, project, transform
+from .sample import Sample
+
+
+def metric_scale(sample: Sample) -> float:
+    """Metres per stored cloud unit: 1 / `source["cloud_scale"]` (1 when the cloud was not rescaled)."""
+    scale = float(sample.source.get("cloud_scale", 1.0))
+    if not np.isfinite(scale) or scale <= 0:
+        raise ValueError(f"{sample.sample_id}: source.cloud_scale must be a positive number, got {scale}")
+    return 1.0 / scale
+
+
+def rotation_error_deg(T_gt: np.ndarray, T_est: np.ndarray) -> float:
+    """RRE: geodesic angle between the rotations, arccos((trace(R_est^T R_gt) - 1) / 2), in degrees.
+
+    Both rotations are first projected onto SO(3) (scipy's nearest rotation): real GT poses are not
+    exactly orthonormal (7-Scenes rotations are scaled by ~0.99993), and in the trace formula that
+    scale alone reads as a 0.8 degree error of a perfect estimate."""
+    gt, est = Rotation.from_matrix(T_gt[:3, :3]), Rotation.from_matrix(T_est[:3, :3])
+    return float(np.degrees((est.inv() * gt).magnitude()))
+
+
+def translation_error(T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:
+    """RTE: ||t_gt - t_est|| in metres (`scale` = metres per stored unit)."""
+    return float(np.linalg.norm(T_gt[:3, 3] - T_est[:3, 3]) * scale)
+
+
+def registration_rmse(points: np.ndarray, T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:
+    """RMSE: sqrt(mean over ALL cloud points of ||T_gt p - T_est p||^2), in metres."""
+    p = np.asarray(points, np.float64)
+    if len(p) == 0:
+        return float("nan")
+    diff = transform(T_gt, p) - transform(T_est, p)
+    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) * scale)
+
+
+def unproject(pixels: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N,3 float64) at depth z along the rays of sub-pixel (u, v) coordinates."""
+    rays = np.column_stack([pixels[:, 0], pixels[:, 1], np.ones(len(pixels))]) @ np.linalg.inv(K).T
+    return rays * np.asarray(z, np.float64)[:, None]
+
+
+def inlier_mask_3d(
+    pixels: np.ndarray,
+    points: np.ndarray,
+    depth_m: np.ndarray,
+    K: np.ndarray,
+    T_gt: np.ndarray,
+    radius_m: float,
+    scale: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per correspondence: (has_depth, inlier). The pixel is lifted to 3D with the image's own depth at its
+    nearest pixel; the cloud point is moved into the camera by the GT pose; inlier when the two lie closer
+    than `radius_m`. Correspondences at pixels without depth have has_depth False and inlier False."""
+    pixels = np.asarray(pixels, np.float64).reshape(-1, 2)
+    z = lookup_depth(depth_m, pixels)
+    has_depth = (z > 0) & np.isfinite(z)
+    inlier = np.zeros(len(pixels), bool)
+    if has_depth.any():
+        lifted = unproject(pixels[has_depth], z[has_depth], K)
+        moved = transform(T_gt, np.asarray(points, np.float64).reshape(-1, 3)[has_depth]) * scale
+        inlier[has_depth] = np.linalg.norm(lifted - moved, axis=1) < radius_m
+    return has_depth, inlier
+
+
+def reprojection_errors(pixels: np.ndarray, points: np.ndarray, K: np.ndarray, T_gt: np.ndarray) -> np.ndarray:
+    """Pixel distance between each predicted pixel and its cloud point projected by the GT pose
+    (inf for points behind the camera)."""
+    cam = transform(T_gt, np.asarray(points, np.float64).reshape(-1, 3))
+    uv, _ = project(cam, K)
+    err = np.linalg.norm(uv - np.asarray(pixels, np.float64).reshape(-1, 2), axis=1)
+    return np.where(np.isfinite(err), err, np.inf)
+
+
+def inlier_ratio_3d(pixels, points, depth_m, K, T_gt, radius_m: float, scale: float = 1.0) -> tuple[float, float]:
+    """(IR, no-depth share): IR over the correspondences whose pixel has depth (NaN when none has),
+    and the share of correspondences left out for lack of depth (NaN without correspondences)."""
+    if len(pixels) == 0:
+        return float("nan"), float("nan")
+    has_depth, inlier = inlier_mask_3d(pixels, points, depth_m, K, T_gt, radius_m, scale)
+    n_depth = int(has_depth.sum())
+    ir = float(inlier.sum() / n_depth) if n_depth else float("nan")
+    return ir, 1.0 - n_depth / len(pixels)
+
+
+def inlier_ratio_px(pixels, points, K, T_gt, radius_px: float) -> float:
+    """IR_px: share of correspondences whose GT reprojection error is below `radius_px` (NaN when none)."""
+    if len(pixels) == 0:
+        return float("nan")
+    return float(np.mean(reprojection_errors(pixels, points, K, T_gt) < radius_px))
