@@ -1,0 +1,35 @@
+"""`i2pbench synth RAWDIR --layout L`: synthetic raw data in a dataset's native layout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def main(
+    rawdir: Path = typer.Argument(..., help="Folder to create (must be empty or absent; see --overwrite)."),
+    layout: str = typer.Option("7scenes", help="Native layout: 7scenes, tum, rgbdv2, scannet or kitti."),
+    scenes: int = typer.Option(2, min=1, help="Number of scenes (7-Scenes: each with `sequences_per_scene` sequences)."),
+    frames: int = typer.Option(30, min=2, help="Frames per sequence."),
+    seed: int = typer.Option(0, help="Seed: the output is a pure function of layout, scenes, frames, seed and config."),
+    config: Optional[Path] = typer.Option(None, help="TOML file overriding SynthConfig fields (unknown keys are errors)."),
+    overwrite: bool = typer.Option(False, help="Replace RAWDIR if it is an earlier `i2pbench synth` output."),
+    workers: int = typer.Option(1, min=1, help="Render scenes in this many processes (output is identical)."),
+) -> None:
+    """Render procedural scenes (CPU ray casting) and write them as the named dataset's raw files, plus
+    synth.json and an object-id oracle under RAWDIR/oracle/."""
+    from ..config import ConfigError
+    from ..synth import synth_config_from_file, synthesize
+
+    try:
+        settings = synth_config_from_file(config) if config else None
+        summary = synthesize(rawdir, layout, scenes, frames, seed, settings, overwrite, workers)
+    except (ConfigError, ValueError, FileExistsError) as exc:
+        typer.secho(f"error: {exc}", fg="red", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(
+        f"wrote {summary.files} files for {len(summary.scenes)} {summary.layout} scene(s) "
+        f"({', '.join(summary.scenes)}) to {summary.rawdir} in {summary.seconds:.1f} s"
+    )
