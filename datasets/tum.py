@@ -1,0 +1,195 @@
+"""TUM RGB-D: `rgbd_dataset_freiburgN_<name>/{rgb/<ts>.png, depth/<ts>.png, rgb.txt, depth.txt,
+groundtruth.txt}`.
+
+Colour, depth and ground truth are associated by nearest timestamp within 0.02 s (colour-depth pairs
+one to one); frames with no depth or no ground truth within the tolerance are skipped and counted.
+Ground truth is `timestamp tx ty tz qx qy qz qw` (scalar last), camera-to-world. Depth is registered to
+colour, metres = value / 5000. Intrinsics come from the `freiburgN` part of the folder name; the fr1/fr2
+images are undistorted to the pinhole model with their published distortion (option `undistort`).
+TUM has no I2P training split: every sequence goes to `split` (default `test`, as in Hg-I2P's
+generalisation test).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from i2pbench.config import ConfigError
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, register
+from i2pbench.convert.rawio import pose_from_quaternion, read_colour, read_depth
+from i2pbench.format import SPLITS
+from i2pbench.frames import RGBDFrame
+
+MAX_DT = 0.02
+# fx fy cx cy and (k1 k2 p1 p2 k3) per Freiburg camera (TUM's published calibration).
+INTRINSICS = {
+    1: ((517.3, 516.5, 318.6, 255.3), (0.2624, -0.9531, -0.0054, 0.0026, 1.1633)),
+    2: ((520.9, 521.0, 325.1, 249.7), (0.2312, -0.7849, -0.0033, -0.0001, 0.9172)),
+    3: ((535.4, 539.2, 320.1, 247.6), None),
+}
+DEFAULT_INTRINSICS = ((525.0, 525.0, 319.5, 239.5), None)
+FREIBURG = re.compile(r"freiburg(\d)")
+
+
+def read_file_list(path: Path) -> tuple[np.ndarray, list[str]]:
+    """Timestamps and file names of a TUM `rgb.txt`/`depth.txt` (`#` lines are comments)."""
+    stamps, names = [], []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        fields = line.split()
+        try:
+            stamps.append(float(fields[0]))
+            names.append(fields[1])
+        except (ValueError, IndexError):
+            raise ConversionError(f"{path}:{number}: expected 'timestamp filename', got {line!r}") from None
+    return np.array(stamps, np.float64), names
+
+
+def read_groundtruth(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Timestamps (N) and `tx ty tz qx qy qz qw` rows (Nx7) of a TUM groundtruth.txt."""
+    rows = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        try:
+            values = [float(v) for v in line.split()]
+        except ValueError:
+            raise ConversionError(f"{path}:{number}: not numbers: {line!r}") from None
+        if len(values) != 8:
+            raise ConversionError(f"{path}:{number}: {len(values)} values, expected 8 (timestamp tx ty tz qx qy qz qw)")
+        rows.append(values)
+    table = np.array(rows, np.float64).reshape(-1, 8)
+    return table[:, 0], table[:, 1:]
+
+
+def nearest(query: np.ndarray, stamps: np.ndarray, max_dt: float) -> np.ndarray:
+    """Index of the nearest stamp (sorted) for each query, -1 when none is within max_dt."""
+    if len(stamps) == 0:
+        return np.full(len(query), -1)
+    right = np.clip(np.searchsorted(stamps, query), 0, len(stamps) - 1)
+    left = np.clip(right - 1, 0, len(stamps) - 1)
+    best = np.where(np.abs(stamps[left] - query) <= np.abs(stamps[right] - query), left, right)
+    return np.where(np.abs(stamps[best] - query) <= max_dt, best, -1)
+
+
+def associate(a: np.ndarray, b: np.ndarray, max_dt: float) -> np.ndarray:
+    """One-to-one association of stamps `a` with sorted stamps `b`: for each a, the index into b or -1.
+    Candidate pairs (each a with its two neighbours in b) are taken closest first, each stamp once."""
+    right = np.clip(np.searchsorted(b, a), 0, max(len(b) - 1, 0))
+    cand_a = np.concatenate([np.arange(len(a))] * 2)
+    cand_b = np.concatenate([np.clip(right - 1, 0, None), right]) if len(b) else np.empty(0, int)
+    out = np.full(len(a), -1)
+    if len(b) == 0:
+        return out
+    dt = np.abs(a[cand_a] - b[cand_b])
+    used_b = set()
+    for k in np.argsort(dt, kind="stable"):
+        i, j = cand_a[k], cand_b[k]
+        if dt[k] > max_dt:
+            break
+        if out[i] < 0 and j not in used_b:
+            out[i] = j
+            used_b.add(j)
+    return out
+
+
+@dataclass(frozen=True)
+class TumOptions:
+    """undistort: remap fr1/fr2 colour (bilinear) and depth (nearest) to the pinhole model.
+    split: the split every TUM sequence goes to."""
+
+    undistort: bool = True
+    split: str = "test"
+
+    def __post_init__(self):
+        if self.split not in SPLITS:
+            raise ConfigError(f"tum option split must be one of {SPLITS}, got {self.split!r}")
+
+
+@register
+class TUM(Converter):
+    name = "tum"
+    depth_scale = 5000.0
+    Options = TumOptions
+
+    @cached_property
+    def scene_dirs(self) -> dict[str, Path]:
+        """Scene name (folder name without `rgbd_dataset_`) -> folder holding rgb.txt and depth.txt."""
+        found = {}
+        for folder, subdirs, files in os.walk(self.raw_root):
+            subdirs[:] = sorted(d for d in subdirs if d not in ("rgb", "depth"))
+            if "rgb.txt" in files and "depth.txt" in files:
+                found[Path(folder).name.removeprefix("rgbd_dataset_")] = Path(folder)
+        return dict(sorted(found.items()))
+
+    def discover_scenes(self) -> list[str]:
+        return list(self.scene_dirs)
+
+    def scene_sequences(self, scene: str) -> list[str]:
+        return [scene]
+
+    def split_of(self, scene: str, sequence: str) -> str:
+        return self.options.split
+
+    def camera(self, scene: str) -> tuple[np.ndarray, np.ndarray | None]:
+        """K and distortion coefficients (None = none) of a sequence, from `freiburgN` in its folder name."""
+        match = FREIBURG.search(self.scene_dirs[scene].name)
+        (fx, fy, cx, cy), dist = INTRINSICS.get(int(match.group(1)), DEFAULT_INTRINSICS) if match else DEFAULT_INTRINSICS
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        return K, (None if dist is None or not self.options.undistort else np.array(dist))
+
+    def frame_refs(self, scene: str, sequence: str) -> list[FrameRef]:
+        folder = self.scene_dirs[scene]
+        rgb_t, rgb_files = read_file_list(folder / "rgb.txt")
+        depth_t, depth_files = read_file_list(folder / "depth.txt")
+        order = np.argsort(depth_t, kind="stable")
+        match_depth = associate(rgb_t, depth_t[order], MAX_DT)
+        gt_path = folder / "groundtruth.txt"
+        gt_t, gt = read_groundtruth(gt_path) if gt_path.exists() else (np.empty(0), np.empty((0, 7)))
+        gt_order = np.argsort(gt_t, kind="stable")
+        match_gt = nearest(rgb_t, gt_t[gt_order], MAX_DT)
+        refs = []
+        for i, (stamp, name) in enumerate(zip(rgb_t, rgb_files)):
+            files = {"image": str(folder / name), "pose": str(gt_path)}
+            info = {"timestamp": float(stamp), "pose": None, "depth_timestamp": None}
+            if match_depth[i] >= 0:
+                j = order[match_depth[i]]
+                files["depth"] = str(folder / depth_files[j])
+                info["depth_timestamp"] = float(depth_t[j])
+            if match_gt[i] >= 0:
+                g = gt_order[match_gt[i]]
+                info["pose"] = gt[g].tolist()
+                info["pose_timestamp"] = float(gt_t[g])
+            refs.append(FrameRef(scene, sequence, i, files, info))
+        return refs
+
+    @staticmethod
+    def _undistort_maps(K: np.ndarray, dist: np.ndarray, width: int, height: int):
+        return cv2.initUndistortRectifyMap(K, dist, None, K, (width, height), cv2.CV_32FC1)
+
+    def load_frame(self, ref: FrameRef) -> RGBDFrame:
+        if "depth" not in ref.files:
+            raise FrameError("no_depth", ref.files["image"], f"no depth frame within {MAX_DT} s of {ref.info['timestamp']:.6f}")
+        if ref.info["pose"] is None:
+            raise FrameError("missing_pose", ref.files["pose"], f"no ground truth within {MAX_DT} s of {ref.info['timestamp']:.6f}")
+        image = read_colour(ref.files["image"])
+        depth_m = (read_depth(ref.files["depth"]) / self.depth_scale).astype(np.float32)
+        if depth_m.shape != image.shape[:2]:
+            raise FrameError("depth_size", ref.files["depth"], f"depth is {depth_m.shape[::-1]}, colour is {image.shape[1::-1]}")
+        K, dist = self.camera(ref.scene)
+        extra = {"timestamps": {k: ref.info[k] for k in ("depth_timestamp", "pose_timestamp")}, "undistorted": dist is not None}
+        if dist is not None:
+            map_x, map_y = self._undistort_maps(K, dist, image.shape[1], image.shape[0])
+            image = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR)
+            depth_m = cv2.remap(depth_m, map_x, map_y, cv2.INTER_NEAREST)
+        pose = np.array(ref.info["pose"])
+        T = pose_from_quaternion(pose[:3], pose[3:], scalar_first=False)
+        return RGBDFrame(ref.sequence, ref.frame, image, depth_m, K, T, dict(ref.files), ref.info["timestamp"], extra)

@@ -1,0 +1,79 @@
+"""Configuration of a `prepare` run: one dataclass with strict keys, stored with every part."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from ..config import ConfigError, from_mapping, parse_assignments
+
+PAIRINGS = ("fragment", "single")
+
+
+def parse_options(dataset: str, pairs: list[str]) -> dict[str, Any]:
+    """Dataset options from `KEY=VALUE` strings (VALUE a TOML literal such as `false` or `2.5`, else a
+    plain string); the converter checks keys and types against its Options dataclass."""
+    return parse_assignments([f"{dataset}.{pair}" for pair in pairs], "--option").get(dataset, {})
+
+
+@dataclass(frozen=True)
+class PrepareConfig:
+    """Parameters shared by every converter.
+
+    pairing: `fragment` (2D3D-MATR: the cloud is fused from `fragment_frames` consecutive depth frames in
+      the coordinates of the window's first valid camera, and every `stride`-th frame of the window whose
+      overlap is at least `min_overlap` becomes an image paired with it) or `single` (the cloud is the image's
+      own depth, the GT pose is the identity: a protocol must perturb the prior or the answer leaks).
+    stride: only every `stride`-th frame of a sequence becomes an image sample (fusion uses every frame).
+    voxel: voxel size in metres of the downsampled cloud (colours averaged per voxel).
+    max_points: cap on the cloud size, enforced by a subsample seeded from the cloud's id and `seed`.
+    max_depth: depth beyond this (metres) is not fused into clouds (2D3D-MATR limits depth to 6 m).
+    width/height: the stored image size (images are resized to it, K updated).
+    workers: processes converting fragments (1 = in the main process).
+    strict: stop at the first bad frame and write nothing for its scene.
+    segmenter: name of a segmenter that fills seg2d/seg3d/edges (see `i2pbench.convert.hooks`), or None.
+    """
+
+    pairing: Literal["fragment", "single"] = "fragment"
+    fragment_frames: int = 25
+    stride: int = 1
+    voxel: float = 0.015
+    max_points: int = 300_000
+    min_overlap: float = 0.3
+    max_depth: float = 6.0
+    width: int = 640
+    height: int = 480
+    seed: int = 0
+    workers: int = 1
+    strict: bool = False
+    segmenter: str | None = None
+
+    def __post_init__(self):
+        if self.pairing not in PAIRINGS:
+            raise ConfigError(f"pairing must be one of {PAIRINGS}, got {self.pairing!r}")
+        for name in ("fragment_frames", "stride", "max_points", "width", "height", "workers"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not self.voxel > 0 or not self.max_depth > 0:
+            raise ConfigError(f"voxel and max_depth must be positive, got {self.voxel} and {self.max_depth}")
+        if not 0 <= self.min_overlap <= 1:
+            raise ConfigError(f"min_overlap must lie in [0, 1], got {self.min_overlap}")
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> PrepareConfig:
+        """Build from a dict with strict keys and checked types (ConfigError names the key)."""
+        return from_mapping(cls, values, "prepare config")
+
+    def parameters(self) -> dict[str, Any]:
+        """The parameters that change the written samples (stored in the manifest and part metadata).
+
+        `workers` and `strict` only change how the run goes, not what it writes, so they are left out
+        and a rerun with another worker count resumes the same dataset.
+        """
+        values = dataclasses.asdict(self)
+        for name in ("workers", "strict"):
+            values.pop(name)
+        if values["pairing"] == "single":
+            values.pop("fragment_frames")
+        return values

@@ -1,0 +1,59 @@
+"""The annotation hook: how `prepare --segmenter NAME` fills `seg2d`, `seg3d` and `edges`.
+
+Contract with the segmentation package (`i2pbench.segment`, issue 5):
+
+    i2pbench.segment.make_annotator(name: str) -> Annotator
+    Annotator = Callable[[Sample, Sequence[ContributingFrame]], Sample]
+
+The pipeline calls `annotate(sample, contributing_frames)` in the worker process once per sample, after
+the sample is complete (image, depth, K, cloud, GT pose, overlap) and before it is written. The
+annotator returns the sample with `seg2d` (HxW uint16, 0 = none), `seg3d` (N int32, -1 = none) and
+`edges` (structured `EDGE_DTYPE`) set; it may read but must not change anything else. The
+contributing frames are every frame whose depth was fused into the cloud (the window of a fragment,
+the image itself under `single`), each with its image and depth on the stored grid and the pose that
+maps its camera into the cloud's coordinates, which is what SAM3D-style multi-frame label fusion needs.
+`make_annotator` is called once per worker process, so a model is loaded once per process.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..sample import Sample
+from .base import ConversionError
+
+
+@dataclass(frozen=True)
+class ContributingFrame:
+    """A frame fused into a sample's cloud: `image` (HxWx3 uint8) and `depth_m` (HxW float32 metres,
+    0 = missing, or None) on the stored grid with intrinsics `K`; `T_cloud_cam` maps its camera points
+    into the cloud frame (X_cloud = T_cloud_cam X_cam); `files` are its raw files by role (absolute
+    paths; the `masks` and `oracle` segmenters find their label files from them)."""
+
+    frame: int
+    image: np.ndarray
+    depth_m: np.ndarray | None
+    K: np.ndarray
+    T_cloud_cam: np.ndarray
+    files: dict = field(default_factory=dict)
+
+
+Annotator = Callable[[Sample, Sequence[ContributingFrame]], Sample]
+
+
+def load_annotator(name: str | None) -> Annotator | None:
+    """The annotator for `--segmenter NAME` from `i2pbench.segment.make_annotator`, or None for no name."""
+    if name is None:
+        return None
+    try:
+        segment = importlib.import_module("i2pbench.segment")
+    except ImportError as exc:
+        raise ConversionError(f"--segmenter {name}: the segmentation package i2pbench.segment is not available ({exc})") from None
+    factory = getattr(segment, "make_annotator", None)
+    if factory is None:
+        raise ConversionError("--segmenter: i2pbench.segment has no make_annotator(name) function")
+    return factory(name)
