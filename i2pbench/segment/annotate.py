@@ -1,0 +1,154 @@
+"""Fill a sample's `seg2d`, `seg3d` and `edges`: segment its image, fuse the 3D segments from the frames
+its cloud was built from, and compute the GT edges under its GT pose.
+
+`prepare --segmenter NAME` calls `make_annotator(NAME)` once per worker and then the annotator once per
+sample with the sample's contributing frames (`i2pbench.convert.hooks.ContributingFrame`: frame number,
+image and depth on the stored grid, K, `T_cloud_cam`); `i2pbench segment` does the same on an existing
+dataset. An `Annotator` caches 2D label maps per frame and fused 3D segments per cloud, since a
+fragment's frames and cloud are shared by all the images paired with it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..config import from_mapping
+from ..convert.hooks import ContributingFrame
+from ..geometry import invert
+from ..sample import Sample
+from .base import Segmenter, make_segmenter
+from .edges import EdgeConfig, compute_edges
+from .fusion import FusionConfig, LabelledView, fuse_segments, select_frames
+
+
+class FrameLike(Protocol):
+    """What the annotator reads of a contributing frame (`ContributingFrame` has these; `files`, the raw
+    files by role, is optional and only needed by the `masks` and `oracle` segmenters)."""
+
+    frame: int
+    image: np.ndarray
+    depth_m: np.ndarray | None
+    K: np.ndarray
+    T_cloud_cam: np.ndarray
+
+
+class _LRU(OrderedDict):
+    """A tiny least-recently-used cache."""
+
+    def __init__(self, capacity: int):
+        super().__init__()
+        self.capacity = capacity
+
+    def get_or(self, key: Any, make: Callable[[], Any]) -> Any:
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = self[key] = make()
+        if len(self) > self.capacity:
+            self.popitem(last=False)
+        return value
+
+
+def frame_files(frame: FrameLike) -> Mapping[str, str]:
+    """The raw files of a contributing frame by role (empty when the frame does not carry them)."""
+    return getattr(frame, "files", None) or {}
+
+
+def source_files(sample: Sample, raw_root: str | Path | None = None) -> dict[str, str]:
+    """The raw files of a sample's own frame by role, from `source["raw_files"]` (paths relative to the
+    raw root, as the converters store them, usable only when `raw_root` is given; absolute ones as is)."""
+    files = sample.source.get("raw_files")
+    if not isinstance(files, dict):
+        return {}
+    out = {}
+    for role, path in files.items():
+        if Path(path).is_absolute():
+            out[role] = str(path)
+        elif raw_root is not None:
+            out[role] = str(Path(raw_root) / path)
+    return out
+
+
+def own_view(sample: Sample, raw_root: str | Path | None = None) -> ContributingFrame:
+    """The sample's own image (and depth) as the single contributing frame of its cloud."""
+    return ContributingFrame(
+        int(sample.frame), sample.image, sample.depth_m, np.asarray(sample.intrinsics, float),
+        invert(np.asarray(sample.T_cam_from_cloud, float)), source_files(sample, raw_root),
+    )
+
+
+@dataclass
+class Annotator:
+    """Segments samples with one 2D segmenter, fusion settings and edge settings; call it as
+    `annotator(sample, contributing_frames)`."""
+
+    segmenter: Segmenter
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    edges: EdgeConfig = field(default_factory=EdgeConfig)
+    cache_size: int = 64
+
+    def __post_init__(self) -> None:
+        self._labels = _LRU(self.cache_size)
+        self._clouds = _LRU(4)
+
+    def frame_labels(self, sample: Sample, frame: FrameLike) -> np.ndarray:
+        """The 2D label map of a contributing frame's image (cached per sequence, frame and image size)."""
+        key = (sample.dataset, sample.scene, sample.sequence, int(frame.frame), frame.image.shape)
+        return self._labels.get_or(key, lambda: self.segmenter.segment(frame.image, frame_files(frame)))
+
+    def image_labels(self, sample: Sample, frames: Sequence[FrameLike]) -> np.ndarray:
+        """seg2d of the sample's image: its frame's cached labels when that frame is among the
+        contributing ones with the same image, else the image segmented on its own."""
+        own = next((f for f in frames if int(f.frame) == int(sample.frame)), None)
+        if own is not None and own.image.shape == sample.image.shape and np.array_equal(own.image, sample.image):
+            return self.frame_labels(sample, own)
+        return self.segmenter.segment(sample.image, source_files(sample))
+
+    def cloud_segments(self, sample: Sample, frames: Sequence[FrameLike]) -> np.ndarray:
+        """seg3d of the sample's cloud, fused from (at most `fusion.max_frames` of) the contributing frames."""
+        chosen = [frames[k] for k in select_frames(len(frames), self.fusion.max_frames)]
+        points = np.ascontiguousarray(sample.points)
+        key = (
+            hashlib.sha1(points.tobytes()).hexdigest(),
+            tuple((int(f.frame), np.asarray(f.T_cloud_cam, float).tobytes()) for f in chosen),
+        )
+
+        def fuse() -> np.ndarray:
+            views = [
+                LabelledView(self.frame_labels(sample, f), np.asarray(f.K, float), invert(np.asarray(f.T_cloud_cam, float)), f.depth_m)
+                for f in chosen
+            ]
+            return fuse_segments(points, views, self.fusion)
+
+        return self._clouds.get_or(key, fuse)
+
+    def __call__(self, sample: Sample, frames: Sequence[FrameLike]) -> Sample:
+        """Set `sample.seg2d`, `seg3d` and `edges` in place (nothing else changes) and return the sample.
+        With no contributing frames (converters that build clouds themselves, e.g. KITTI), the sample's
+        own image (and depth, if any) is the only frame fused."""
+        frames = list(frames) or [own_view(sample)]
+        seg2d = self.image_labels(sample, frames)
+        seg3d = self.cloud_segments(sample, frames)
+        edges = compute_edges(seg2d, sample.points, seg3d, sample.T_cam_from_cloud, sample.intrinsics, sample.depth_m, self.edges)
+        sample.seg2d, sample.seg3d, sample.edges = seg2d, seg3d, edges
+        return sample
+
+
+def make_annotator(segmenter: str, options: Mapping[str, Any] | None = None) -> Annotator:
+    """An Annotator from a segmenter name and options with optional sections `segmenter`, `fusion` and
+    `edges` (each a dict of that config's fields; an unknown section or key, or a value of the wrong type,
+    raises ValueError / ConfigError naming it)."""
+    options = dict(options or {})
+    unknown = sorted(set(options) - {"segmenter", "fusion", "edges"})
+    if unknown:
+        raise ValueError(f"unknown annotator option section(s) {unknown}; known: ['edges', 'fusion', 'segmenter']")
+    fusion = from_mapping(FusionConfig, options.get("fusion"), "fusion options")
+    edges = from_mapping(EdgeConfig, options.get("edges"), "edges options")
+    return Annotator(make_segmenter(segmenter, options.get("segmenter")), fusion, edges)

@@ -1,0 +1,291 @@
+"""2D segmenters, SAM3D-style 3D fusion and GT heterogeneous edges, on scenes rendered in memory with
+the synth renderer (indoor room with a hand-held camera; a street scanned by a spinning LiDAR)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from i2pbench.convert.hooks import ContributingFrame
+from i2pbench.geometry import backproject, invert, make_pose, transform
+from i2pbench.imageio import encode_png
+from i2pbench.reader import read_samples
+from i2pbench.sample import Sample
+from i2pbench.segment import FusionConfig, make_annotator, make_segmenter, project_segments
+from i2pbench.segment.base import merge_small_regions
+from i2pbench.segment.stats import segment_stats
+from i2pbench.store import DatasetWriter, read_manifest, sha256_file
+from i2pbench.synth.config import SynthConfig
+from i2pbench.synth.oracle import MANIFEST, write_image_ids
+from i2pbench.synth.render import PinholeCamera, render_view, scan_lidar
+from i2pbench.synth.scene import build_room, build_street
+from i2pbench.synth.trajectories import DrivingPath, HandheldPath
+from i2pbench.toy import toy_sample
+
+CAMERA = PinholeCamera(525.0, 525.0, 319.5, 239.5, 640, 480)
+VOXEL = 0.015
+
+
+def voxel_first(points: np.ndarray, ids: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """One point (the first) per voxel, with its id."""
+    _, first = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_index=True)
+    return points[first].astype(np.float32), ids[first]
+
+
+class Room:
+    """Eight hand-held frames of a synthetic room written as raw files with the synth oracle, a cloud
+    fused from them in frame 0's camera (with the object id of every point) and samples on it."""
+
+    def __init__(self, rawdir, n_frames: int = 8, step: float = 6.0, seed: int = 3):
+        config = SynthConfig()
+        rng = np.random.default_rng(seed)
+        scene, centre = build_room(rng, config)
+        path = HandheldPath(centre, config, rng)
+        (rawdir / MANIFEST).write_text(json.dumps({"generator": "test"}))
+        poses = [path.pose(k * step) for k in range(n_frames)]
+        self.frames, self.ids, clouds, cloud_ids = [], [], [], []
+        for k, T_world_cam in enumerate(poses):
+            view = render_view(scene, CAMERA, T_world_cam, config.shading_ambient)
+            rel = f"seq-01/frame-{k:06d}.color.png"
+            (rawdir / "seq-01").mkdir(exist_ok=True)
+            (rawdir / rel).write_bytes(encode_png(view.rgb))
+            write_image_ids(rawdir, rel, view.ids)
+            T_cloud_cam = invert(poses[0]) @ T_world_cam
+            self.frames.append(ContributingFrame(k, view.rgb, view.depth, CAMERA.K, T_cloud_cam, {"image": str(rawdir / rel)}))
+            self.ids.append(view.ids)
+            cam, uv = backproject(view.depth[::2, ::2], np.diag([0.5, 0.5, 1.0]) @ CAMERA.K)
+            clouds.append(transform(T_cloud_cam, cam.astype(np.float64)))
+            cloud_ids.append(view.ids[::2, ::2][uv[:, 1].astype(int), uv[:, 0].astype(int)])
+        self.points, self.point_ids = voxel_first(np.concatenate(clouds), np.concatenate(cloud_ids), VOXEL)
+
+    def sample(self, k: int) -> Sample:
+        frame = self.frames[k]
+        return Sample(
+            dataset="synth", scene="room", sequence="seq-01", frame=k, split="test",
+            image=frame.image, intrinsics=CAMERA.K, points=self.points,
+            colors=np.zeros((len(self.points), 3), np.uint8), T_cam_from_cloud=invert(frame.T_cloud_cam),
+            depth=np.round(frame.depth_m * 1000).astype(np.uint16), depth_scale=1000.0,
+        )
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory) -> Room:
+    return Room(tmp_path_factory.mktemp("room"))
+
+
+def majority(labels: np.ndarray, truth: np.ndarray) -> dict[int, tuple[int, float]]:
+    """For each label > -1 / > 0: (most common truth id, its share)."""
+    out = {}
+    for label in np.unique(labels):
+        if label <= 0 and labels.dtype != np.int32 or label < 0:
+            continue
+        values, counts = np.unique(truth[labels == label], return_counts=True)
+        out[int(label)] = (int(values[counts.argmax()]), counts.max() / counts.sum())
+    return out
+
+
+def test_oracle_edges_link_every_visible_object_and_no_hidden_one(room):
+    k = 4
+    sample = make_annotator("oracle")(room.sample(k), room.frames)
+    image_ids = room.ids[k]
+    seg2d_obj = {obj: label for label, (obj, share) in majority(sample.seg2d, image_ids).items() if share > 0.99}
+    seg3d_obj = {}
+    for label, (obj, share) in majority(sample.seg3d, room.point_ids).items():
+        assert share > 0.97, f"3D segment {label} mixes objects ({share:.3f} of object {obj})"
+        seg3d_obj[obj] = label
+    pixels = np.bincount(image_ids.ravel(), minlength=64)
+    visible = [obj for obj in np.nonzero(pixels >= 2000)[0] if obj > 0]
+    hidden = [obj for obj in seg3d_obj if pixels[obj] == 0]
+    assert len(visible) >= 3 and hidden, "the scene must show several objects and keep some out of view"
+    iou = {(int(e["i"]), int(e["j"])): float(e["iou"]) for e in sample.edges}
+    for obj in visible:
+        assert obj in seg2d_obj and obj in seg3d_obj, f"object {obj} lacks a 2D or 3D segment"
+        assert iou.get((seg2d_obj[obj], seg3d_obj[obj]), 0.0) >= 0.6, f"object {obj}: IoU {iou.get((seg2d_obj[obj], seg3d_obj[obj]))}"
+    linked = set(sample.edges["j"].tolist())
+    for obj in hidden:
+        assert seg3d_obj[obj] not in linked, f"object {obj} is not in the image but its 3D segment has an edge"
+
+
+def test_fusion_merges_an_object_seen_in_several_frames_into_one_segment(room):
+    sample = make_annotator("oracle")(room.sample(0), room.frames)
+    seen_in = {obj: sum(int((ids == obj).sum() > 2000) for ids in room.ids) for obj in np.unique(room.point_ids)}
+    objects = [obj for obj, n in seen_in.items() if n >= 3 and obj > 0]
+    assert objects, "some object must be seen in at least 3 frames"
+    for obj in objects:
+        labels = sample.seg3d[room.point_ids == obj]
+        values, counts = np.unique(labels, return_counts=True)
+        assert values[counts.argmax()] >= 0 and counts.max() / len(labels) > 0.95, f"object {obj} split over {dict(zip(values, counts))}"
+    sizes = np.bincount(room.point_ids)
+    min_points = FusionConfig().min_points
+    big, any_size = np.count_nonzero(sizes[1:] >= 2 * min_points), np.count_nonzero(sizes[1:] >= min_points)
+    assert big <= sample.seg3d.max() + 1 <= any_size  # one 3D segment per object (tiny ones may drop out)
+    # Without merging every frame's labels stay apart: far more segments than objects.
+    separate = make_annotator("oracle", {"fusion": {"merge_ratio": 1.0, "min_shared": 10**9}})(room.sample(0), room.frames)
+    assert separate.seg3d.max() + 1 > 2 * any_size
+
+
+def test_felzenszwalb_counts_in_range_and_edges_collapse_under_a_wrong_pose(room):
+    options = {"min_regions": 10, "max_regions": 60}
+    segmenter = make_segmenter("felzenszwalb", options)
+    for frame in room.frames:
+        n = int(segmenter.segment(frame.image).max())
+        assert 10 <= n <= 60, n
+    annotator = make_annotator("felzenszwalb", {"segmenter": options})
+    good = annotator(room.sample(4), room.frames)
+    shift = make_pose(np.eye(3), [0.2, 0.0, 0.0])
+    wrong = replace(good, T_cam_from_cloud=shift @ good.T_cam_from_cloud)
+    from i2pbench.segment import compute_edges
+
+    wrong.edges = compute_edges(wrong.seg2d, wrong.points, wrong.seg3d, wrong.T_cam_from_cloud, wrong.intrinsics, None)
+    right, shifted = segment_stats(good)["mean_best_iou"], segment_stats(wrong)["mean_best_iou"]
+    assert right > 0.55 and shifted < right - 0.2, (right, shifted)
+
+
+def lidar_street(seed: int = 1, scans: int = 5):
+    """A street scanned by the LiDAR at 5 consecutive poses, fused into the middle camera's frame, and
+    that camera's object ids."""
+    config = SynthConfig()
+    rng = np.random.default_rng(seed)
+    scene = build_street(rng, config, 40.0)
+    path = DrivingPath(config, rng)
+    cam_from_vehicle = np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]], float)
+    middle = path.pose(scans // 2)
+    camera = PinholeCamera(360.0, 360.0, 319.5, 239.5, 640, 480)
+    view = render_view(scene, camera, middle @ invert(cam_from_vehicle), config.shading_ambient)
+    points, ids = [], []
+    for s in range(scans):
+        scan = scan_lidar(scene, path.pose(s), 900, config.lidar_min_range_m, 60.0)
+        points.append(transform(cam_from_vehicle @ invert(middle) @ path.pose(s), scan.points.astype(np.float64)))
+        ids.append(scan.ids)
+    points, ids = voxel_first(np.concatenate(points), np.concatenate(ids), 0.05)
+    return points, ids, view, camera
+
+
+def test_sparse_lidar_cloud_gives_filled_projected_masks():
+    points, ids, view, camera = lidar_street()
+    seg3d = ids.astype(np.int32) - 1  # object ids as 3D segments
+    filled = project_segments(points, seg3d, np.eye(4), camera.K, 640, 480)
+    bare = project_segments(points, seg3d, np.eye(4), camera.K, 640, 480, config=replace_edges(splat_radius=0, fill_radius=0))
+    rays = camera.rays.reshape(480, 640, 3)  # camera x right, y down, z forward; the LiDAR sits at the camera
+    elevation = np.degrees(np.arctan2(-rays[..., 1], np.hypot(rays[..., 0], rays[..., 2])))
+    near = (view.depth > 0) & (view.depth < 25) & (elevation > -24.0) & (elevation < 1.5)  # what the beams cover
+    coverage, bare_coverage = (filled[near] >= 0).mean(), (bare[near] >= 0).mean()
+    assert coverage > 0.9 and bare_coverage < 0.5, (coverage, bare_coverage)
+    agree = (filled[near] + 1 == view.ids[near].astype(np.int32)).mean()
+    assert agree > 0.85, agree
+
+
+def replace_edges(**changes):
+    from i2pbench.segment import EdgeConfig
+
+    return EdgeConfig(**changes)
+
+
+def test_merge_small_regions_joins_the_longest_border_and_caps_the_count():
+    labels = np.ones((40, 40), np.int64)
+    labels[:, 20:] = 2
+    labels[10:13, 18:21] = 3  # 9 px, borders 1 on 6 px and 2 on 4 px... mostly region 1
+    labels[30:33, 22:26] = 4  # 12 px inside region 2
+    out = merge_small_regions(labels, min_area=20, max_regions=10)
+    assert out.max() == 2 and (out[30:33, 22:26] == out[0, 39]).all() and (out[10:13, 18:20] == out[0, 0]).all()
+    stripes = np.repeat(np.arange(1, 11), 4)[None, :].repeat(8, axis=0)
+    assert merge_small_regions(stripes, min_area=1, max_regions=4).max() == 4
+
+
+def test_registry_rejects_unknown_names_and_keys_and_sam_needs_its_package(tmp_path):
+    with pytest.raises(ValueError, match="unknown segmenter 'fast'"):
+        make_segmenter("fast")
+    with pytest.raises(ValueError, match="scales"):
+        make_segmenter("felzenszwalb", {"scales": 3})
+    with pytest.raises(ValueError, match="fusoin"):
+        make_annotator("slic", {"fusoin": {}})
+    with pytest.raises(ValueError, match="merge_ratio"):
+        FusionConfig(merge_ratio=0)
+    with pytest.raises(ImportError, match="mobile_sam"):
+        make_segmenter("mobile_sam", {"checkpoint": str(tmp_path / "mobile_sam.pt")})
+
+
+def test_sam_adapter_with_a_randomly_initialised_model():
+    """A tiny randomly initialised SAM (256 px input, one encoder block) through the adapter."""
+    try:
+        from segment_anything.modeling import ImageEncoderViT, MaskDecoder, PromptEncoder, Sam, TwoWayTransformer
+    except ImportError as exc:
+        pytest.skip(f"segment_anything does not import here ({exc}); it installs from PyPI but imports torchvision, which does not install beside this torch")
+    import torch
+
+    from i2pbench.segment.sam import SamConfig, SamSegmenter
+
+    with pytest.raises(FileNotFoundError, match="missing.pth"):
+        SamSegmenter(SamConfig(checkpoint="missing.pth"))
+    torch.manual_seed(0)
+    model = Sam(
+        image_encoder=ImageEncoderViT(img_size=256, patch_size=16, embed_dim=32, depth=1, num_heads=2, out_chans=256),
+        prompt_encoder=PromptEncoder(embed_dim=256, image_embedding_size=(16, 16), input_image_size=(256, 256), mask_in_chans=16),
+        mask_decoder=MaskDecoder(num_multimask_outputs=3, transformer=TwoWayTransformer(depth=1, embedding_dim=256, mlp_dim=256, num_heads=8), transformer_dim=256),
+    )
+    config = SamConfig(points_per_side=4, pred_iou_thresh=-10.0, stability_score_thresh=-10.0, min_area=1)
+    labels = SamSegmenter(config, model=model).segment(toy_sample(0, width=128, height=96).image)
+    assert labels.shape == (96, 128) and labels.dtype == np.uint16 and labels.max() >= 1
+
+
+def test_masks_segmenter_reads_label_pngs_next_to_the_frames(tmp_path):
+    image = np.zeros((48, 64, 3), np.uint8)
+    labels = np.zeros((24, 32), np.uint16)
+    labels[:, 16:] = 7
+    (tmp_path / "masks").mkdir()
+    (tmp_path / "masks" / "frame-000000.color.png").write_bytes(encode_png(labels))
+    segmenter = make_segmenter("masks")
+    out = segmenter.segment(image, {"image": str(tmp_path / "frame-000000.color.png")})
+    assert out.shape == (48, 64) and set(np.unique(out)) == {0, 1} and (out[:, 32:] == 1).all()
+    with pytest.raises(FileNotFoundError, match="frame-000001.color.png"):
+        segmenter.segment(image, {"image": str(tmp_path / "frame-000001.color.png")})
+    with pytest.raises(ValueError, match="no 'image' file"):
+        segmenter.segment(image, {})
+
+
+def test_segment_command_rewrites_parts_in_place_with_fresh_hashes(tmp_path):
+    from i2pbench.commands.segment import main
+
+    writer = DatasetWriter(tmp_path, "toy", "test", "1", {"voxel": 0.015})
+    with writer.scene("room") as scene:
+        for k in range(3):
+            scene.add(toy_sample(k, frame=k))
+    before = read_manifest(tmp_path / "toy")
+    main(tmp_path, segmenter="slic", dataset=None, raw=None, options=None)
+    after = read_manifest(tmp_path / "toy")
+    part = "room/part-00000.parquet"
+    assert after["scenes"]["room"]["files"][part] == sha256_file(tmp_path / "toy" / part) != before["scenes"]["room"]["files"][part]
+    assert after["scenes"]["room"]["segmentation"]["segmenter"] == "slic"
+    samples = read_samples(tmp_path)
+    assert len(samples) == 3 and not list((tmp_path / "toy" / "room").glob(".*"))
+    for sample, k in zip(samples, range(3)):
+        original = toy_sample(k, frame=k)
+        assert np.array_equal(sample.points, original.points) and np.array_equal(sample.image, original.image)
+        stats = segment_stats(sample)
+        assert stats["segments2d"] >= 8 and stats["mean_best_iou"] > 0.5 and sample.seg3d.dtype == np.int32
+
+
+def test_prepare_hook_and_segment_command_agree_on_synth_7scenes(tmp_path):
+    """`prepare --segmenter oracle` fills the graph through the pipeline's hook; `segment --raw` reloads
+    the same contributing frames from `source` and reproduces it; without --raw it says it fell back."""
+    from i2pbench.convert import get_converter
+    from i2pbench.convert.config import PrepareConfig
+    from i2pbench.convert.pipeline import prepare
+    from i2pbench.segment.rewrite import segment_dataset
+    from i2pbench.synth import synthesize
+
+    synthesize(tmp_path / "raw", "7scenes", scenes=1, frames=6, seed=0)
+    config = PrepareConfig(fragment_frames=6, stride=3, segmenter="oracle")
+    prepare(get_converter("7scenes")(tmp_path / "raw"), tmp_path / "data", config, None, progress=False)
+    prepared = {s.sample_id: s for s in read_samples(tmp_path / "data")}
+    assert prepared and all(segment_stats(s)["mean_best_iou"] > 0.6 for s in prepared.values())
+    report = segment_dataset(tmp_path / "data", "oracle", raw_root=tmp_path / "raw")
+    assert report.from_raw == len(prepared) and not report.own_view
+    for sample in read_samples(tmp_path / "data"):
+        before = prepared[sample.sample_id]
+        assert np.array_equal(sample.seg3d, before.seg3d) and np.array_equal(sample.edges, before.edges)
+    report = segment_dataset(tmp_path / "data", "slic")
+    assert report.from_raw == 0 and sum(report.own_view.values()) == len(prepared) and "own image+depth" in report.summary()
