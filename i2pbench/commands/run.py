@@ -1,0 +1,114 @@
+"""`i2pbench run --protocol P --methods a,b --data DATA --out RUN`: the benchmark matrix."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+PROTOCOL_HELP = "Shipped protocol name (7scenes-cross-scene, cross-dataset, kitti-finetune, rgbdv2-standard, ablation-office, demo) or a path to a TOML file."
+
+
+def parse_noise(text: str, option: str) -> tuple[float, float]:
+    """'ROT,TRANS' (degrees, metres) as two floats."""
+    try:
+        rot, trans = (float(x) for x in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"expected ROT_DEG,TRANS_M, got {text!r}", param_hint=option) from None
+    return rot, trans
+
+
+def parse_sweep(text: str) -> list[tuple[float, float]]:
+    """'R,T;R,T;...' as a list of levels ('' or 'none' = no sweep)."""
+    if text.strip().lower() in ("", "none"):
+        return []
+    return [parse_noise(level, "--prior-sweep") for level in text.split(";") if level.strip()]
+
+
+def load_run_inputs(protocol: str, methods: str, sets: list[str], max_samples: Optional[int], prior_noise: Optional[str], prior_sweep: Optional[str]) -> tuple[Any, list[str], dict]:
+    """The protocol with CLI overrides applied, the method names and the per-method config overrides."""
+    from ..config import ConfigError, parse_assignments
+    from ..protocol import PriorNoise, load_protocol
+
+    try:
+        proto = load_protocol(protocol)
+        noise = PriorNoise(*parse_noise(prior_noise, "--prior-noise")) if prior_noise is not None else None
+        sweep = parse_sweep(prior_sweep) if prior_sweep is not None else None
+        if max_samples is not None and max_samples < 1:
+            raise ConfigError("--max-samples must be at least 1")
+        proto = proto.with_options(prior=noise, sweep=sweep, max_per_scene=max_samples)
+        overrides = parse_assignments(sets or [])
+    except (ConfigError, ValueError) as exc:
+        typer.secho(f"error: {exc}", fg="red", err=True)
+        raise typer.Exit(2) from None
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    return proto, names, overrides
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def print_summary(summary: dict[str, Any]) -> None:
+    """One row per method and cell (means over the cell's test scenes), then failures and leak flags."""
+    from tabulate import tabulate
+
+    rows = []
+    for method, entry in summary["methods"].items():
+        name = method + (" (GT oracle)" if entry["uses_ground_truth"] else "")
+        for cell, block in entry["cells"].items():
+            o = block["overall"]
+            runtime = block["runtime"].get("runtime_s")
+            rows.append([name, cell, o.get("n_samples"), o.get("n_failed"), _fmt(o.get("IR")), _fmt(o.get("IR_px")), _fmt(o.get("RR")), _fmt(o.get("RMSE")), _fmt(o.get("RRE")), _fmt(o.get("RTE")), _fmt(None if runtime is None else 1000 * runtime, 2)])
+    headers = ["method", "cell", "n", "failed", "IR", "IR_px", "RR", "RMSE (m)", "RRE (deg)", "RTE (m)", "ms/sample"]
+    typer.echo(tabulate(rows, headers=headers, tablefmt="simple", disable_numparse=True))
+    failures = summary["failures"]
+    if failures["count"]:
+        typer.secho(f"{failures['count']} sample(s) failed inside a method (recorded as failed registrations):", fg="yellow")
+        for method, cells in failures["by_method_cell"].items():
+            for cell, count in cells.items():
+                typer.echo(f"  {method} / {cell}: {count}")
+        for entry in failures["listed"][:5]:
+            typer.echo(f"  {entry['method']} {entry['sample_id']}: {entry['status']}: {entry['message']}")
+    for reason in summary["leak_reasons"]:
+        typer.secho(f"LEAKING PROTOCOL: {reason}", fg="red", bold=True)
+    for warning in summary["warnings"]:
+        typer.secho(f"warning: {warning}", fg="yellow")
+    for lost in summary["protocol"]["missing_tests"]:
+        typer.secho(f"warning: cell {lost['cell']}: no {lost['dataset']}/{lost['scene']} samples of split(s) {lost['splits']} in the data", fg="yellow")
+
+
+def main(
+    protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
+    methods: str = typer.Option(..., "--methods", help="Comma-separated method names, e.g. identity-prior,oracle."),
+    data: Path = typer.Option(..., "--data", help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
+    out: Path = typer.Option(..., "--out", help="The RUN folder (created; a rerun resumes it)."),
+    executor: str = typer.Option("local", "--executor", help="local (in this process) or process (a pool of worker processes)."),
+    workers: int = typer.Option(1, "--workers", help="Worker processes for --executor process."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of another configuration in RUN (jobs with an unchanged config hash are kept)."),
+    max_samples: Optional[int] = typer.Option(None, "--max-samples", help="Cap on samples per test scene (evenly spaced), for quick runs."),
+    prior_noise: Optional[str] = typer.Option(None, "--prior-noise", help="Override the main pose-prior noise: ROT_DEG,TRANS_M, e.g. 10,0.2."),
+    prior_sweep: Optional[str] = typer.Option(None, "--prior-sweep", help="Override the sweep levels: 'R,T;R,T;...' ('none' = no sweep)."),
+    set_: Optional[list[str]] = typer.Option(None, "--set", help="Method config value METHOD.KEY=VALUE (TOML literal; repeatable), e.g. oracle.outlier_ratio=0.5."),
+    device: str = typer.Option("cpu", "--device", help="Torch device handed to learned methods."),
+    save_correspondences: int = typer.Option(2, "--save-correspondences", help="Keep the correspondences of the first N samples of each test scene (main prior) in RUN/correspondences/ for the report's pictures."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+) -> None:
+    """Run the protocol's benchmark matrix (method x cell x test scene x prior level): train where a
+    method needs it, predict, estimate poses, score. Writes RUN/results.parquet (one row per sample),
+    RUN/summary.json (per method and cell) and RUN/config.json; finished jobs are skipped on a rerun."""
+    from ..config import ConfigError
+    from ..method import MethodError
+    from ..reader import FormatError
+    from ..runner import run_benchmark
+
+    proto, names, overrides = load_run_inputs(protocol, methods, set_, max_samples, prior_noise, prior_sweep)
+    try:
+        result = run_benchmark(proto, data, out, names, overrides, executor=executor, workers=workers, overwrite=overwrite, device=device, progress=progress, save_correspondences=save_correspondences)
+    except (ConfigError, MethodError, FormatError, FileNotFoundError, ValueError, RuntimeError) as exc:
+        typer.secho(f"error: {exc}", fg="red", err=True)
+        raise typer.Exit(1) from None
+    print_summary(result.summary)
+    typer.echo(f"jobs: {result.jobs_run} run, {result.jobs_skipped} already done; models: {result.fits_run} trained, {result.fits_skipped} reused")
+    typer.echo(f"wrote {out / 'results.parquet'}, {out / 'summary.json'} and {out / 'config.json'}")

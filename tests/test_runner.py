@@ -1,0 +1,337 @@
+"""The benchmark runner: protocols, jobs, resume, failures, leaks and the RUN layout, on tiny toy data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from i2pbench.cli import app
+from i2pbench.evaluate import RESULT_COLUMNS
+from i2pbench.geometry import transform
+from i2pbench.method import Method, Prediction, register_method
+from i2pbench.protocol import ProtocolError, load_protocol, shipped_protocols
+from i2pbench.runner import RunConfigError, run_benchmark
+from i2pbench.store import DatasetWriter
+from i2pbench.toy import toy_sample
+
+N_TEST = 3  # test samples per scene
+
+
+def write_toy(root: Path, dataset: str = "toy", pairing: str = "fragment", identity_gt: bool = False) -> Path:
+    writer = DatasetWriter(root, dataset, "tests", "1", {"pairing": pairing})
+    for k, scene in enumerate(("a", "b")):
+        with writer.scene(scene) as sw:
+            for frame in range(N_TEST + 1):
+                s = toy_sample(10 * k + frame, dataset=dataset, scene=scene, frame=frame, split="train" if frame == N_TEST else "test", width=160, height=120)
+                if identity_gt:  # the `single` pairing: the cloud in the camera frame
+                    s.points = transform(s.T_cam_from_cloud, s.points.astype(np.float64)).astype(np.float32)
+                    s.T_cam_from_cloud = np.eye(4)
+                sw.add(s)
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    return write_toy(tmp_path_factory.mktemp("data"))
+
+
+def protocol_file(path: Path, rotation=10.0, translation=0.2, extra="", sweep="") -> Path:
+    path.write_text(
+        f"""
+name = "toy"
+[evaluation]
+rr_threshold = 0.05
+bootstrap_samples = 0
+[prior]
+rotation_deg = {rotation}
+translation_m = {translation}
+{sweep}
+{extra}
+[[cells]]
+name = "A"
+train = [{{ dataset = "toy", scenes = ["a"], splits = ["train"] }}]
+test = [{{ dataset = "toy", scene = "b", label = "A->B" }}]
+[[cells]]
+name = "B"
+train = [{{ dataset = "toy", scenes = ["b"], splits = ["train"] }}]
+test = [{{ dataset = "toy", scene = "a", label = "B->A" }}]
+"""
+    )
+    return path
+
+
+def run(tmp_path, data, methods, name="run", configs=None, **proto):
+    protocol = load_protocol(protocol_file(tmp_path / f"{name}.toml", **proto))
+    return run_benchmark(protocol, data, tmp_path / name, methods, configs or {})
+
+
+class Counting(Method):
+    """Counts predict calls (class-wide: the local executor runs in this process); peeks or crashes on demand."""
+
+    name = "counting"
+    calls = 0
+
+    def predict(self, view, prior):
+        type(self).calls += 1
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior, timings={"match": 0.125})
+
+
+class Peeking(Method):
+    name = "peeking"
+
+    def predict(self, view, prior):
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=view.T_cam_from_cloud)
+
+
+class CrashOnOne(Method):
+    name = "crash-on-one"
+
+    def predict(self, view, prior):
+        if view.sample_id.endswith("/1"):
+            raise RuntimeError("boom on frame 1")
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior)
+
+
+class Trained(Method):
+    """Learns a constant from its training samples and answers the prior; counts fits and loads."""
+
+    name = "trained"
+    needs_training = True
+    fits: list[int] = []
+    loads = 0
+
+    def fit(self, train_samples, config, workdir):
+        type(self).fits.append(len(train_samples))
+        (workdir / "model.json").write_text(json.dumps({"n": len(list(train_samples)), "cell": config.cell}))
+
+    def load(self, workdir):
+        type(self).loads += 1
+        self.n = json.loads((workdir / "model.json").read_text())["n"]
+
+    def predict(self, view, prior):
+        assert self.n == 1
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior)
+
+
+for cls in (Counting, Peeking, CrashOnOne, Trained):
+    register_method(cls)
+
+
+# ---------------------------------------------------------------- metric checks through the runner
+
+
+def test_oracle_without_noise_scores_one(tmp_path, data):
+    result = run(tmp_path, data, ["oracle"], configs={"oracle": {"pixel_noise_px": 0.0, "outlier_ratio": 0.0}})
+    assert len(result.results) == 2 * N_TEST
+    assert (result.results["IR"] == 1.0).all() and (result.results["RR"] == 1.0).all()
+    cell = result.summary["methods"]["oracle"]["cells"]["A"]
+    assert cell["overall"]["IR"] == 1.0 and cell["overall"]["RR"] == 1.0
+    assert result.summary["methods"]["oracle"]["uses_ground_truth"] and result.results["privileged"].all()
+
+
+def test_oracle_half_outliers(tmp_path, data):
+    result = run(tmp_path, data, ["oracle"], extra="[methods.oracle]\noutlier_ratio = 0.5")  # protocol default
+    assert result.summary["methods"]["oracle"]["config"]["outlier_ratio"] == 0.5
+    for cell in ("A", "B"):
+        assert abs(result.summary["methods"]["oracle"]["cells"][cell]["overall"]["IR"] - 0.5) < 0.05
+
+
+def test_identity_prior_and_the_leak_flag(tmp_path, data):
+    exact = run(tmp_path, data, ["identity-prior"], name="zero", rotation=0.0, translation=0.0)
+    assert (exact.results["RR"] == 1.0).all()
+    assert exact.summary["leaking"] and "zero noise" in exact.summary["leak_reasons"][0]
+    noisy = run(tmp_path, data, ["identity-prior"], name="noisy", rotation=10.0, translation=0.2)
+    rr = noisy.summary["methods"]["identity-prior"]["cells"]["A"]["overall"]["RR"]
+    assert rr < 1.0 and not noisy.summary["leaking"]
+    assert (noisy.results["RMSE"] > 0.05).all()
+
+
+def test_single_pairing_is_flagged(tmp_path):
+    data = write_toy(tmp_path / "single", pairing="single", identity_gt=True)
+    leaked = run(tmp_path, data, ["identity-prior"], name="zero", rotation=0.0, translation=0.0)
+    assert leaked.summary["leaking"] and any("single pairing" in r for r in leaked.summary["leak_reasons"])
+    noisy = run(tmp_path, data, ["identity-prior"], name="noisy")
+    assert not noisy.summary["leaking"] and "identity GT poses" in noisy.summary["warnings"][0]
+
+
+# ---------------------------------------------------------------- failures are recorded, the run goes on
+
+
+def test_peeking_and_crashing_methods_are_recorded(tmp_path, data):
+    result = run(tmp_path, data, ["peeking", "crash-on-one", "identity-prior"])
+    rows = result.results
+    peek = rows[rows["method"] == "peeking"]
+    assert (peek["status"] == "method_error").all() and (peek["error_type"] == "LeakError").all()
+    assert peek["message"].str.contains("T_cam_from_cloud").all() and (peek["RR"] == 0).all()
+    crash = rows[rows["method"] == "crash-on-one"].set_index("sample_id")
+    assert crash.loc["toy/a/seq-01/1", "message"] == "RuntimeError: boom on frame 1"
+    assert (crash.drop(index=["toy/a/seq-01/1", "toy/b/seq-01/1"])["status"] == "ok").all()
+    assert (rows[rows["method"] == "identity-prior"]["status"] == "ok").all()
+    failures = result.summary["failures"]
+    assert failures["count"] == 2 * N_TEST + 2
+    assert failures["by_method_cell"]["crash-on-one"] == {"A": 1, "B": 1}
+    assert any(f["message"] == "RuntimeError: boom on frame 1" for f in failures["listed"])
+
+
+# ---------------------------------------------------------------- resume and config changes
+
+
+def test_resume_skips_finished_jobs(tmp_path, data):
+    Counting.calls = 0
+    first = run(tmp_path, data, ["counting"])
+    assert Counting.calls == 2 * N_TEST and first.jobs_run == 2
+    again = run(tmp_path, data, ["counting"])
+    assert Counting.calls == 2 * N_TEST and again.jobs_run == 0 and again.jobs_skipped == 2
+    pd.testing.assert_frame_equal(first.results, again.results)
+    job = first.results["job"].iloc[0]
+    for f in (tmp_path / "run" / "jobs" / job).iterdir():
+        f.unlink()
+    third = run(tmp_path, data, ["counting"])
+    assert third.jobs_run == 1 and Counting.calls == 3 * N_TEST
+    assert (first.results["time_match_s"] == 0.125).all()
+
+
+def test_changed_config_needs_overwrite(tmp_path, data):
+    Counting.calls = 0
+    run(tmp_path, data, ["counting", "oracle"])
+    with pytest.raises(RunConfigError, match="outlier_ratio: 0.2 -> 0.5"):
+        run(tmp_path, data, ["counting", "oracle"], configs={"oracle": {"outlier_ratio": 0.5}})
+    protocol = load_protocol(tmp_path / "run.toml")
+    result = run_benchmark(protocol, data, tmp_path / "run", ["counting", "oracle"], {"oracle": {"outlier_ratio": 0.5}}, overwrite=True)
+    assert result.jobs_run == 2 and result.jobs_skipped == 2  # only the oracle's jobs changed
+    assert Counting.calls == 2 * N_TEST
+    assert len(list((tmp_path / "run" / "jobs").iterdir())) == 4  # the old oracle jobs were removed
+    stored = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert stored["resolved"]["methods"]["oracle"]["config"]["outlier_ratio"] == 0.5
+    assert {"numpy", "torch", "opencv", "i2pbench"} <= set(stored["versions"])
+
+
+def test_training_runs_once_per_training_set(tmp_path, data):
+    Trained.fits.clear()
+    Trained.loads = 0
+    result = run(tmp_path, data, ["trained"])
+    assert Trained.fits == [1, 1] and result.fits_run == 2  # cells A and B train on a and b
+    models = list((tmp_path / "run" / "models" / "trained").iterdir())
+    assert len(models) == 2 and all((m / "fit.json").exists() for m in models)
+    (tmp_path / "run" / "results.parquet").unlink()
+    for job in (tmp_path / "run" / "jobs").iterdir():
+        (job / "results.parquet").unlink()
+    again = run(tmp_path, data, ["trained"])
+    assert Trained.fits == [1, 1] and again.fits_skipped == 2 and Trained.loads == 4
+    done = CliRunner().invoke(app, ["train", "--protocol", str(tmp_path / "run.toml"), "--methods", "trained", "--data", str(data), "--out", str(tmp_path / "t"), "--no-progress"])
+    assert done.exit_code == 0, done.output
+    assert Trained.fits == [1, 1, 1, 1] and "2 trained" in done.output
+    assert len(list((tmp_path / "t" / "models" / "trained").glob("*/fit.json"))) == 2 and not (tmp_path / "t" / "results.parquet").exists()
+
+
+# ---------------------------------------------------------------- outputs
+
+
+def test_run_layout_and_prior_sweep(tmp_path, data):
+    result = run(tmp_path, data, ["identity-prior", "oracle"], sweep="sweep = [[0.0, 0.0], [10.0, 0.2]]")
+    rows = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    assert set(RESULT_COLUMNS) <= set(rows.columns)
+    assert {"method", "cell", "test", "runtime_s", "time_predict_s", "time_pose_s", "prior_rotation_deg", "prior_level", "privileged"} <= set(rows.columns)
+    assert len(rows) == 2 * 2 * N_TEST * 2  # methods x cells x samples x prior levels (the main level is in the sweep)
+    oracle = rows[(rows["method"] == "oracle") & (rows["prior_level"] == "main")]
+    assert (oracle["time_pose_s"] > 0).all() and np.allclose(oracle["runtime_s"], oracle["time_predict_s"] + oracle["time_pose_s"])
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    cell = summary["methods"]["identity-prior"]["cells"]["A"]
+    assert set(cell) >= {"overall", "datasets", "scenes", "tests", "runtime"}
+    assert cell["scenes"]["toy/b"]["label"] == "A->B" and cell["tests"][0]["label"] == "A->B"
+    assert "RR" in summary["definitions"] and summary["protocol"]["name"] == "toy"
+    levels = summary["prior_sweep"]["identity-prior"]["A"]
+    assert [(lv["rotation_deg"], lv["main"]) for lv in levels] == [(0.0, False), (10.0, True)]
+    assert levels[0]["overall"]["RR"] == 1.0 and levels[1]["overall"]["RR"] < 1.0
+    pictures = sorted(p.name for p in (tmp_path / "run" / "correspondences" / "oracle").iterdir())
+    assert pictures == ["toy__a__seq-01__0.npz", "toy__a__seq-01__1.npz", "toy__b__seq-01__0.npz", "toy__b__seq-01__1.npz"]
+    with np.load(tmp_path / "run" / "correspondences" / "oracle" / pictures[0]) as npz:
+        assert npz["pixels"].shape == (oracle["n_corr"].iloc[0], 2) and str(npz["cell"]) == "B"
+    assert not (tmp_path / "run" / "correspondences" / "identity-prior").exists()  # nothing to draw
+
+
+def test_process_executor_matches_local(tmp_path, data):
+    protocol = load_protocol(protocol_file(tmp_path / "p.toml"))
+    local = run_benchmark(protocol, data, tmp_path / "local", ["identity-prior", "oracle"])
+    pooled = run_benchmark(protocol, data, tmp_path / "pooled", ["identity-prior", "oracle"], executor="process", workers=2)
+    metrics = ["method", "cell", "sample_id", "IR", "RR", "RMSE", "RRE", "RTE", "status"]
+    pd.testing.assert_frame_equal(local.results[metrics], pooled.results[metrics])
+
+
+# ---------------------------------------------------------------- protocol files
+
+
+def test_shipped_protocols_load():
+    names = shipped_protocols()
+    assert {"7scenes-cross-scene", "cross-dataset", "kitti-finetune", "rgbdv2-standard", "ablation-office", "demo"} <= set(names)
+    table1 = load_protocol("7scenes-cross-scene")
+    assert [c.name for c in table1.cells] == ["C", "O", "K"] and table1.evaluation.rr_threshold == 0.025
+    assert [t.label for t in table1.cells[0].test] == ["C->F", "C->H", "C->O", "C->P", "C->K", "C->S"]
+    cross = load_protocol("cross-dataset")
+    assert cross.evaluation.rr_threshold_for("rgbdv2") == 0.10 and cross.evaluation.rr_threshold_for("scannet") == 0.05 and cross.evaluation.rr_threshold_for("rgbd-folder") == 0.05
+    demo = load_protocol("demo")
+    assert (demo.prior.rotation_deg, demo.prior.translation_m, demo.evaluation.rr_threshold) == (5.0, 0.1, 0.05)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("[samples]\nmax_per_scen = 3", "unknown key 'samples.max_per_scen'"),
+        ("[samples]\nmax_per_scene = -1", "sample caps must be >= 0"),
+        ('[methods]\noracle = 3', r"\[methods.oracle\] must be a table"),
+    ],
+)
+def test_bad_protocol_names_file_and_key(tmp_path, extra, message):
+    path = protocol_file(tmp_path / "bad.toml", extra=extra)
+    with pytest.raises(ProtocolError, match=message) as info:
+        load_protocol(path)
+    assert str(path) in str(info.value)
+
+
+def test_bad_protocol_syntax_and_values(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("name = 'x'\n[[cells]\n")
+    with pytest.raises(ProtocolError, match="broken.toml: not valid TOML"):
+        load_protocol(path)
+    path.write_text(protocol_file(tmp_path / "ok.toml").read_text().replace("rr_threshold = 0.05", "rr_threshold = -1.0"))
+    with pytest.raises(ProtocolError, match="broken.toml.*rr_threshold must be positive"):
+        load_protocol(path)
+    path.write_text(protocol_file(tmp_path / "ok.toml").read_text().replace('splits = ["train"]', 'splits = ["training"]'))
+    with pytest.raises(ProtocolError, match=r"broken.toml in 'cells\[0\].train\[0\]'.*splits"):
+        load_protocol(path)
+    with pytest.raises(ProtocolError, match="unknown protocol 'no-such'.*7scenes-cross-scene"):
+        load_protocol("no-such")
+
+
+# ---------------------------------------------------------------- command line
+
+
+def test_cli_run(tmp_path, data):
+    path = protocol_file(tmp_path / "p.toml")
+    cli = CliRunner()
+    args = ["run", "--protocol", str(path), "--methods", "identity-prior,oracle", "--data", str(data), "--out", str(tmp_path / "run"), "--no-progress"]
+    done = cli.invoke(app, args + ["--max-samples", "2", "--prior-noise", "0,0"])
+    assert done.exit_code == 0, done.output
+    assert "oracle (GT oracle)" in done.output and "LEAKING PROTOCOL" in done.output
+    assert len(pd.read_parquet(tmp_path / "run" / "results.parquet")) == 2 * 2 * 2
+    refused = cli.invoke(app, args + ["--max-samples", "1"])
+    assert refused.exit_code == 1 and "max_per_scene: 2 -> 1" in refused.output
+    bad = cli.invoke(app, args + ["--set", "oracle.outliers=0.1", "--overwrite"])
+    assert bad.exit_code == 1 and "unknown key 'outliers'" in bad.output
+
+
+def test_expanded_test_sets_take_templated_labels(tmp_path, data):
+    text = protocol_file(tmp_path / "p.toml").read_text()
+    path = tmp_path / "expanded.toml"
+    path.write_text(text.replace('test = [{ dataset = "toy", scene = "b", label = "A->B" }]', 'test = [{ dataset = "toy", label = "T-{n}" }, { dataset = "absent" }]'))
+    result = run_benchmark(load_protocol(path), data, tmp_path / "run", ["identity-prior"], save_correspondences=0)
+    assert [t["label"] for t in result.summary["methods"]["identity-prior"]["cells"]["A"]["tests"]] == ["T-1", "T-2"]
+    assert result.summary["protocol"]["missing_tests"] == [{"cell": "A", "dataset": "absent", "scene": "*", "splits": "test"}]
+    path.write_text(text.replace('scene = "b", label = "A->B"', 'label = "A->B"'))
+    with pytest.raises(ProtocolError, match=r"must contain \{n\} or \{scene\}"):
+        load_protocol(path)
