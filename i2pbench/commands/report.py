@@ -1,0 +1,28 @@
+"""`i2pbench report RUN --out DIR --format latex,markdown,csv`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def main(
+    run: Path = typer.Argument(..., help="RUN directory written by `i2pbench run` (results.parquet, summary.json, config.json)."),
+    out: Path = typer.Option(None, "--out", help="Output folder (default RUN/report)."),
+    formats: str = typer.Option("latex,markdown,csv", "--format", help="Comma-separated table formats: latex, markdown, csv."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Also draw the PNG figures."),
+) -> None:
+    """Paper-style tables (IR/RR per scene, per dataset, pose errors, runtime per stage) and figures
+    (RR against the RMSE threshold and the prior noise, correspondence pictures) of a run."""
+    from ..reports.build import parse_formats, write_report
+
+    try:
+        files = write_report(run, out or run / "report", parse_formats(formats), figures)
+    except (ValueError, FileNotFoundError) as exc:  # RunFormatError is a ValueError
+        typer.secho(f"error: {exc}", fg="red", err=True)
+        raise typer.Exit(1) from None
+    for name, paths in files.tables.items():
+        typer.echo(f"{name}: {', '.join(str(p) for p in paths)}")
+    for path in files.documents + files.figures:
+        typer.echo(str(path))

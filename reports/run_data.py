@@ -1,0 +1,175 @@
+"""Loading a RUN directory written by `i2pbench run` (`i2pbench.runner`) for the report.
+
+Read:
+- `RUN/results.parquet`: one row per (method, cell, test scene, prior level, sample): evaluate's columns
+  plus `method`, `cell`, `test` (the column label), `time_<stage>_s`, `prior_rotation_deg`,
+  `prior_translation_m`, `prior_level` (`main` = the tables' prior, `sweep` = the prior-noise figure),
+  `privileged` (the method reads the GT: the oracle);
+- `RUN/summary.json`: `definitions`, `protocol` (cells, evaluation settings, expanded `tests` per cell),
+  `methods` (order, `uses_ground_truth`, cell labels), `leaking`, `leak_reasons`, `warnings`;
+- `RUN/config.json`: `data` (the data root, for correspondence pictures) and `versions`;
+- `RUN/correspondences/<method>/<sample id, '/' -> '__'>.npz` (`pixels` Nx2, `points` Nx3, `cell`): the
+  correspondences of the first samples of each test scene (`run --save-correspondences K`).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from i2pbench.evaluate import RESULT_COLUMNS
+
+RUN_COLUMNS = ("method", "cell", "test", "prior_rotation_deg", "prior_translation_m", "prior_level", "privileged")
+REQUIRED_COLUMNS = (*RESULT_COLUMNS, *RUN_COLUMNS)
+STAGE_COLUMN = re.compile(r"^time_(?P<stage>.+)_s$")
+PRIOR_COLUMNS = ("prior_rotation_deg", "prior_translation_m")
+# Rows where the method gave no answer (it raised, or had none): left out of runtime means, as the runner does.
+UNANSWERED = ("method_error", "missing")
+
+
+class RunFormatError(ValueError):
+    """A RUN directory lacks a file, key or column the report needs; the message names it."""
+
+
+@dataclass
+class Cell:
+    """One protocol cell: its name (the TRAIN of `TRAIN→TEST` columns), its description, and the column
+    label the protocol gives each test `dataset/scene` (only labels other than the bare scene name)."""
+
+    name: str
+    description: str = ""
+    test_labels: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class RunData:
+    """Everything a report is built from. `results` holds every prior level; `main` only the main one."""
+
+    root: Path
+    results: pd.DataFrame
+    summary: dict[str, Any]
+    config: dict[str, Any]
+    cells: dict[str, Cell]
+    methods: list[str]
+    oracle_methods: set[str]
+    leak_warnings: list[str]
+
+    @property
+    def main(self) -> pd.DataFrame:
+        """The rows of the protocol's main prior level (what the tables show)."""
+        return self.results[self.results["prior_level"] == "main"]
+
+    @property
+    def stages(self) -> list[str]:
+        """Per-stage timing names in column order."""
+        return [m["stage"] for c in self.results.columns if (m := STAGE_COLUMN.match(c))]
+
+    @property
+    def data_root(self) -> Path | None:
+        """The data root the run scored, as config.json records it."""
+        data = self.config.get("data")
+        return Path(data) if data else None
+
+    def rr_thresholds(self, cell: str) -> list[float]:
+        """The RMSE thresholds of RR applied in a cell (one per dataset), from the results rows."""
+        return sorted(set(self.results.loc[self.results["cell"] == cell, "rr_threshold"].astype(float)))
+
+    def evaluation(self) -> dict[str, Any]:
+        """The evaluation settings the run scored with (the protocol's `[evaluation]`)."""
+        evaluation = self.summary.get("protocol", {}).get("evaluation")
+        if evaluation is None:
+            raise RunFormatError(f"{self.root / 'summary.json'}: no protocol.evaluation")
+        return evaluation
+
+    def definitions(self) -> dict[str, Any]:
+        """Metric definitions and thresholds as the run's summary states them."""
+        return dict(self.summary.get("definitions", {}))
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise RunFormatError(f"{path}: missing (written by `i2pbench run`)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise RunFormatError(f"{path}: not valid JSON ({exc})") from None
+
+
+def _cells(summary: dict[str, Any], results: pd.DataFrame) -> dict[str, Cell]:
+    """Cells in protocol order with their descriptions and the expanded test labels."""
+    protocol = summary.get("protocol", {})
+    tests = protocol.get("tests", {})
+    cells = {}
+    for entry in protocol.get("cells", []):
+        name = entry["name"]
+        labels = {t["key"]: t["label"] for t in tests.get(name, []) if t["label"] != t["key"].split("/", 1)[1]}
+        cells[name] = Cell(name, entry.get("label") or _train_text(entry.get("train", [])), labels)
+    for name in pd.unique(results["cell"]):
+        cells.setdefault(name, Cell(name))
+    return cells
+
+
+def _train_text(train: list[dict[str, Any]]) -> str:
+    names = [f"{sel['dataset']}/{scene}" for sel in train for scene in sel.get("scenes", [])]
+    names += [f"{sel['dataset']} (all scenes)" for sel in train if not sel.get("scenes")]
+    return "trained on " + ", ".join(names) if names else "no training set"
+
+
+def _leak_warnings(summary: dict[str, Any]) -> list[str]:
+    """The run's own leak verdict and warnings (`i2pbench.runner.leak_report`)."""
+    out = []
+    if summary.get("leaking"):
+        reasons = " ".join(summary.get("leak_reasons", [])) or "the run flags its protocol as leaking"
+        out.append(f"WARNING, LEAKING PROTOCOL: {reasons}. These numbers do not measure registration.")
+    out += [f"WARNING: {w}." for w in summary.get("warnings", [])]
+    return out
+
+
+def load_run(root: str | Path) -> RunData:
+    """Read a RUN directory; raises RunFormatError naming a missing file or column."""
+    root = Path(root)
+    path = root / "results.parquet"
+    if not path.is_file():
+        raise RunFormatError(f"{path}: no results (run `i2pbench run ... --out {root}` first)")
+    results = pd.read_parquet(path)
+    missing = [c for c in REQUIRED_COLUMNS if c not in results.columns]
+    if missing:
+        raise RunFormatError(f"{path}: missing columns {missing}")
+    summary = _read_json(root / "summary.json")
+    config = _read_json(root / "config.json")
+    listed = [m for m in summary.get("methods", {}) if m in set(results["method"])]
+    methods = listed + [m for m in pd.unique(results["method"]) if m not in listed]
+    oracles = set(results.loc[results["privileged"].astype(bool), "method"])
+    oracles |= {m for m, entry in summary.get("methods", {}).items() if entry.get("uses_ground_truth")}
+    return RunData(root, results, summary, config, _cells(summary, results), methods, oracles, _leak_warnings(summary))
+
+
+def load_correspondences(run: RunData, method: str, sample_id: str) -> dict[str, np.ndarray] | None:
+    """The correspondences the run kept for one method on one sample (`pixels`, `points`, `scores`,
+    `cell`), or None when it kept none (see `i2pbench.runner.correspondence_file`)."""
+    from i2pbench.runner import correspondence_file
+
+    path = correspondence_file(run.root / "correspondences" / method, sample_id)
+    if not path.is_file():
+        return None
+    with np.load(path) as npz:
+        return {k: npz[k] for k in npz.files}
+
+
+def stored_correspondence_samples(run: RunData) -> list[tuple[str, str]]:
+    """(method, sample_id) of every correspondence file the run kept, in results order."""
+    from i2pbench.runner import correspondence_file
+
+    out = []
+    for method in run.methods:
+        folder = run.root / "correspondences" / method
+        if folder.is_dir():
+            ids = pd.unique(run.main.loc[run.main["method"] == method, "sample_id"])
+            out += [(method, sid) for sid in ids if correspondence_file(folder, sid).is_file()]
+    return out
