@@ -32,6 +32,7 @@ from .evaluate import EvalConfig, definitions, json_ready, results_frame, score_
 from .executor import EXECUTORS, map_tasks
 from .geometry import perturb_pose, seed_for
 from .method import FitConfig, MissingPrediction, SampleView
+from .metrics import metric_scale
 from .predictions import Prediction as BasePrediction
 from .protocol import Cell, Protocol
 from .reader import SampleReader
@@ -83,7 +84,8 @@ def score_with_method(method, sample: Sample, job: Job, config: EvalConfig, save
     """The results row of one test sample: prior, predict, pose (unless given) and metrics, with timings.
     With `save_to`, the correspondences are also saved there as an .npz (pixels, points, scores, cell)."""
     rng = np.random.default_rng(seed_for(sample.sample_id, job.prior_seed))
-    prior = perturb_pose(sample.T_cam_from_cloud, job.prior.rotation_deg, job.prior.translation_m, rng)
+    # The prior's translation noise is in metres; a rescaled cloud (KITTI --max-depth-scale) has other units.
+    prior = perturb_pose(sample.T_cam_from_cloud, job.prior.rotation_deg, job.prior.translation_m / metric_scale(sample), rng)
     timings: dict[str, float] = {}
     try:
         prediction, elapsed = _run_method(method, sample, prior)

@@ -335,3 +335,26 @@ def test_expanded_test_sets_take_templated_labels(tmp_path, data):
     path.write_text(text.replace('scene = "b", label = "A->B"', 'label = "A->B"'))
     with pytest.raises(ProtocolError, match=r"must contain \{n\} or \{scene\}"):
         load_protocol(path)
+
+
+def test_prior_noise_is_in_metres_on_rescaled_clouds(tmp_path):
+    """A cloud stored at 4x scale (KITTI --max-depth-scale) gets the same metric prior error as at 1x."""
+    root = tmp_path / "scaled"
+    for scale, dataset in ((1.0, "toy"), (4.0, "toy4")):
+        writer = DatasetWriter(root, dataset, "tests", "1", {})
+        for scene in ("a", "b"):
+            with writer.scene(scene) as sw:
+                for frame in range(2):
+                    s = toy_sample(frame, dataset=dataset, scene=scene, frame=frame, split="test", width=160, height=120)
+                    s.points = s.points * np.float32(scale)
+                    s.T_cam_from_cloud = s.T_cam_from_cloud.copy()
+                    s.T_cam_from_cloud[:3, 3] *= scale
+                    s.source = {"cloud_scale": scale}
+                    sw.add(s)
+    rte = {}
+    for dataset in ("toy", "toy4"):
+        text = protocol_file(tmp_path / f"{dataset}.toml", rotation=0.0, translation=0.2).read_text().replace('"toy"', f'"{dataset}"')
+        (tmp_path / f"{dataset}.toml").write_text(text.replace("rr_threshold = 0.05", "rr_threshold = 0.5"))
+        result = run_benchmark(load_protocol(tmp_path / f"{dataset}.toml"), root, tmp_path / f"run-{dataset}", ["identity-prior"], {})
+        rte[dataset] = result.results.loc[result.results["prior_level"] == "main", "RTE"].to_numpy()
+    assert np.allclose(rte["toy"], 0.2) and np.allclose(rte["toy4"], 0.2)
