@@ -37,6 +37,7 @@ from i2pbench.config import ConfigError
 from i2pbench.convert.base import Converter, ConversionError, FrameError, FrameRef, FrameSkip, register
 from i2pbench.convert.cloud import cap_points, voxel_downsample
 from i2pbench.convert.config import PrepareConfig
+from i2pbench.convert.hooks import ContributingFrame
 from i2pbench.convert.pairing import PairingTask
 from i2pbench.convert.rawio import read_colour
 from i2pbench.sample import Sample
@@ -247,28 +248,34 @@ class KittiOptions:
             raise ConfigError(f"kitti option split_scheme must be one of {sorted(SPLIT_SCHEMES)}, got {self.split_scheme!r}")
 
 
+def scan_in_view(cache: FrameCache, frame: int, j: int, K: np.ndarray, cam_from_cam0: np.ndarray, box: tuple, min_depth: float) -> np.ndarray | str:
+    """The points of scan j inside the view `box` of frame i's camera, in frame i's rectified cam0
+    coordinates (scan j moves by inv(pose_i) @ pose_j @ Tr), or the reason code why it is unavailable."""
+    seq = cache.sequence
+    if j >= len(seq.poses):
+        return "missing_pose"
+    scan = cache.scan(j)
+    if scan is None:
+        return cache.errors[("scan", j)].reason
+    # float64: float32 matmul rounding varies with memory alignment, which would make voxel
+    # assignments (and the output) depend on the process that ran the task
+    cam = geometry.transform(cam_from_cam0 @ geometry.invert(seq.poses[frame]) @ seq.poses[j] @ seq.calib.Tr, scan.astype(np.float64))
+    return geometry.transform(geometry.invert(cam_from_cam0), cam[in_view(cam, K, box, min_depth)])
+
+
 def fused_scans(cache: FrameCache, frame: int, neighbours: list[int], K: np.ndarray, cam_from_cam0: np.ndarray, box: tuple, min_depth: float) -> tuple[np.ndarray, list[int], dict[int, str]]:
     """The points of the `neighbours`' scans (those readable) inside the view `box` of frame i's camera,
-    in frame i's rectified cam0 coordinates: scan j moves by inv(pose_i) @ pose_j @ Tr. Also returns
-    the frames used and why the others were left out."""
-    seq = cache.sequence
-    i_from_world = geometry.invert(seq.poses[frame])
+    in frame i's rectified cam0 coordinates (`scan_in_view`). Also returns the frames used and why the
+    others were left out."""
     parts, used, missing = [], [], {}
     for j in neighbours:
-        if j >= len(seq.poses):
-            missing[j] = "missing_pose"
+        part = scan_in_view(cache, frame, j, K, cam_from_cam0, box, min_depth)
+        if isinstance(part, str):
+            missing[j] = part
             continue
-        scan = cache.scan(j)
-        if scan is None:
-            missing[j] = cache.errors[("scan", j)].reason
-            continue
-        # float64: float32 matmul rounding varies with memory alignment, which would make voxel
-        # assignments (and the output) depend on the process that ran the task
-        cam = geometry.transform(cam_from_cam0 @ i_from_world @ seq.poses[j] @ seq.calib.Tr, scan.astype(np.float64))
-        parts.append(cam[in_view(cam, K, box, min_depth)])
+        parts.append(part)
         used.append(j)
-    points = np.concatenate(parts) if parts else np.zeros((0, 3))
-    return geometry.transform(geometry.invert(cam_from_cam0), points), used, missing
+    return (np.concatenate(parts) if parts else np.zeros((0, 3))), used, missing
 
 
 def view_box(width: int, height: int, crop: dict, size: tuple[int, int], margin: float) -> tuple[float, float, float, float]:
@@ -312,6 +319,35 @@ def colour_points(cache: FrameCache, frame: int, points: np.ndarray, frames: lis
         done |= visible
         used.append(j)
     return colours, done, used
+
+
+def scan_frames(cache: FrameCache, frame: int, scans: list[int], options: KittiOptions, config: PrepareConfig, scale: float) -> list[ContributingFrame]:
+    """The contributing frames of frame i's cloud for the segmentation hook: one per fused scan j whose
+    image and scan read, with its colour image cropped/padded to the stored grid (and K to match), no
+    depth, `T_cloud_cam` of camera j (cam0_i <- cam0_j is inv(pose_i) @ pose_j; translation times the
+    cloud scale), its raw image and scan (absolute paths), and as `sensor_points` scan j's points inside
+    frame i's view in cloud coordinates (what scan j measured, the LiDAR analogue of a frame's depth)."""
+    seq = cache.sequence
+    image = cache.image(frame)
+    if image is None:
+        raise cache.errors[("image", frame)]
+    K_src, cam_from_cam0 = seq.calib.camera(seq.projection)
+    size = (config.width, config.height)
+    _, K, crop = geometry.crop_pad(image, K_src, *size)
+    box = view_box(image.shape[1], image.shape[0], crop, size, options.fov_margin)
+    cloud_from_cam0 = np.eye(4) if options.cloud_frame == "camera" else geometry.invert(seq.calib.Tr)
+    frames = []
+    for j in scans:
+        image_j = cache.image(j)
+        points = scan_in_view(cache, frame, j, K_src, cam_from_cam0, box, options.min_depth)
+        if image_j is None or isinstance(points, str):
+            continue
+        T_cloud_cam = cloud_from_cam0 @ geometry.invert(seq.poses[frame]) @ seq.poses[j] @ geometry.invert(cam_from_cam0)
+        T_cloud_cam[:3, 3] *= scale
+        files = {"image": os.path.abspath(seq.image_path(j)), "scan": os.path.abspath(seq.scan_path(j))}
+        sensor_points = (geometry.transform(cloud_from_cam0, points) * scale).astype(np.float32)
+        frames.append(ContributingFrame(j, geometry.crop_pad(image_j, K_src, *size)[0], None, K, T_cloud_cam, files, sensor_points))
+    return frames
 
 
 def build_sample(cache: FrameCache, frame: int, neighbours: list[int], options: KittiOptions, config: PrepareConfig, split: str) -> Sample:
@@ -408,6 +444,13 @@ class KittiConverter(Converter):
     def frame_refs(self, scene: str, sequence: str) -> list[FrameRef]:
         seq = self.frame_cache(scene).sequence
         return [FrameRef(scene, sequence, f, {"image": str(seq.image_path(f)), "scan": str(seq.scan_path(f))}) for f in seq.frames()]
+
+    def contributing_frames(self, sample: Sample, config: PrepareConfig) -> list[ContributingFrame]:
+        """The frames of the scans fused into a sample's cloud (`source["fused_scans"]`, `scan_frames`),
+        for `prepare --segmenter` and `segment --raw` alike; raises KeyError when `source` lacks them."""
+        scans = [int(j) for j in sample.source["fused_scans"]]
+        scale = float(sample.source.get("cloud_scale", 1.0))
+        return scan_frames(self.frame_cache(sample.scene), int(sample.frame), scans, self.options, config, scale)
 
     def make_tasks(self, refs: list[FrameRef], config: PrepareConfig) -> list[PairingTask]:
         """One task per `stride`-th frame: the frames within `fuse_scans` of it, anchored on it."""

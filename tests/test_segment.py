@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -289,3 +290,78 @@ def test_prepare_hook_and_segment_command_agree_on_synth_7scenes(tmp_path):
         assert np.array_equal(sample.seg3d, before.seg3d) and np.array_equal(sample.edges, before.edges)
     report = segment_dataset(tmp_path / "data", "slic")
     assert report.from_raw == 0 and sum(report.own_view.values()) == len(prepared) and "own image+depth" in report.summary()
+
+
+def kitti_point_ids(raw, sample: Sample, voxel: float) -> np.ndarray:
+    """The synth object id of each stored KITTI point: that of the nearest raw point of its fused scans,
+    or -1 where the raw points within one voxel carry several ids (a voxel mixing objects has no single
+    true id)."""
+    from scipy.spatial import cKDTree
+
+    from i2pbench.datasets import kitti
+    from i2pbench.synth import read_oracle
+
+    seq = kitti.KittiSequence.open(raw, sample.scene, "left")
+    scans, ids = [], []
+    for j in sample.source["fused_scans"]:
+        T = invert(seq.poses[sample.frame]) @ seq.poses[j] @ seq.calib.Tr
+        scans.append(transform(T, kitti.read_scan(seq.scan_path(j)).astype(np.float64)))
+        ids.append(read_oracle(seq.scan_path(j)).astype(np.int64))
+    tree, ids = cKDTree(np.concatenate(scans)), np.concatenate(ids)
+    truth = ids[tree.query(sample.points)[1]]
+    mixed = np.array([np.ptp(ids[near]) > 0 for near in tree.query_ball_point(sample.points, voxel)])
+    return np.where(mixed, -1, truth)
+
+
+def segment_purity(seg3d: np.ndarray, truth: np.ndarray) -> list[float]:
+    """Per 3D segment, the share of its points (those with a true id) carrying its majority id."""
+    shares = []
+    for label in np.unique(seg3d[(seg3d >= 0) & (truth >= 0)]):
+        _, counts = np.unique(truth[(seg3d == label) & (truth >= 0)], return_counts=True)
+        shares.append(counts.max() / counts.sum())
+    return shares
+
+
+def test_prepare_hook_and_segment_command_agree_on_synth_kitti(tmp_path):
+    """`prepare kitti --segmenter oracle` fuses one frame per LiDAR scan (its image, pose and scan) and
+    `segment --raw` reloads the same frames from `source` and reproduces it. The multi-scan 3D segments
+    are at least as pure (share of the majority oracle id per segment) as those fused from the sample's
+    own image alone (the former fallback), overall and on the points both label, and cover far more."""
+    from i2pbench.convert import get_converter
+    from i2pbench.convert.config import PrepareConfig
+    from i2pbench.convert.pipeline import prepare
+    from i2pbench.segment.annotate import own_view
+    from i2pbench.segment.rewrite import segment_dataset
+    from i2pbench.synth import synthesize
+
+    raw, data, voxel, options = tmp_path / "raw", tmp_path / "data", 0.1, {"fuse_scans": 5}
+    synthesize(raw, "kitti", scenes=1, frames=11, seed=5)
+    config = PrepareConfig(voxel=voxel, min_overlap=0.1, stride=5, segmenter="oracle")
+    prepare(get_converter("kitti")(raw, options), data, config, None, progress=False)
+    prepared = {s.sample_id: s for s in read_samples(data)}
+    assert sorted(s.frame for s in prepared.values()) == [0, 5, 10]
+    report = segment_dataset(data, "oracle", raw_root=raw)
+    assert report.from_raw == len(prepared) and not report.own_view
+    for sample in read_samples(data):
+        before = prepared[sample.sample_id]
+        assert np.array_equal(sample.seg2d, before.seg2d) and np.array_equal(sample.seg3d, before.seg3d)
+        assert np.array_equal(sample.edges, before.edges)
+
+    converter = get_converter("kitti")(raw, options)
+    multi, single, multi_both, single_both, coverage = [], [], [], [], []
+    for sample in prepared.values():
+        frames = converter.contributing_frames(sample, config)
+        assert [f.frame for f in frames] == sample.source["fused_scans"] and len(frames) >= 6
+        assert all(f.depth_m is None and len(f.sensor_points) > 1000 and Path(f.files["image"]).is_absolute() for f in frames)
+        truth = kitti_point_ids(raw, sample, voxel)
+        alone = make_annotator("oracle").cloud_segments(sample, [own_view(sample, raw)])
+        both = (alone >= 0) & (sample.seg3d >= 0)
+        multi += segment_purity(sample.seg3d, truth)
+        single += segment_purity(alone, truth)
+        multi_both += segment_purity(np.where(both, sample.seg3d, -1), truth)
+        single_both += segment_purity(np.where(both, alone, -1), truth)
+        coverage.append(((sample.seg3d >= 0).mean(), (alone >= 0).mean()))
+    # measured: purity 0.986 vs 0.984, on common points 0.996 vs 0.984, coverage 0.95 vs 0.62
+    assert np.mean(multi) >= np.mean(single) and np.mean(multi_both) >= np.mean(single_both), (np.mean(multi), np.mean(single), np.mean(multi_both), np.mean(single_both))
+    (multi_cover, single_cover) = np.mean(coverage, axis=0)
+    assert multi_cover > single_cover + 0.2, (multi_cover, single_cover)

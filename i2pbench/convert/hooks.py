@@ -12,6 +12,10 @@ annotator returns the sample with `seg2d` (HxW uint16, 0 = none), `seg3d` (N int
 contributing frames are every frame whose depth was fused into the cloud (the window of a fragment,
 the image itself under `single`), each with its image and depth on the stored grid and the pose that
 maps its camera into the cloud's coordinates, which is what SAM3D-style multi-frame label fusion needs.
+A converter that builds its samples itself (`run_task`) supplies them with a method
+`contributing_frames(sample, config) -> list[ContributingFrame]` (KITTI: one frame per fused scan, with
+no depth and the scan's points as `sensor_points`); `i2pbench segment --raw` calls the same method, so
+both give the same segments. Without that method the annotator falls back to the sample's own image.
 `make_annotator` is called once per worker process, so a model is loaded once per process.
 """
 
@@ -32,7 +36,9 @@ class ContributingFrame:
     """A frame fused into a sample's cloud: `image` (HxWx3 uint8) and `depth_m` (HxW float32 metres,
     0 = missing, or None) on the stored grid with intrinsics `K`; `T_cloud_cam` maps its camera points
     into the cloud frame (X_cloud = T_cloud_cam X_cam); `files` are its raw files by role (absolute
-    paths; the `masks` and `oracle` segmenters find their label files from them)."""
+    paths; the `masks` and `oracle` segmenters find their label files from them); `sensor_points`
+    (M,3 float32, cloud coordinates) are the points the frame's own range sensor measured when it has
+    no depth image (a LiDAR scan), or None."""
 
     frame: int
     image: np.ndarray
@@ -40,6 +46,7 @@ class ContributingFrame:
     K: np.ndarray
     T_cloud_cam: np.ndarray
     files: dict = field(default_factory=dict)
+    sensor_points: np.ndarray | None = None
 
 
 Annotator = Callable[[Sample, Sequence[ContributingFrame]], Sample]

@@ -96,7 +96,8 @@ class TaskRunner:
         if custom is not None:
             samples, skips = custom
             if self.annotate is not None:
-                samples = [self.annotate(sample, []) for sample in samples]
+                frames_of = getattr(conv, "contributing_frames", None)
+                samples = [self.annotate(sample, frames_of(sample, cfg) if frames_of else []) for sample in samples]
             return samples, skips
         loaded, skips = self._load(task)
         valid = [k for k, f in enumerate(loaded) if f is not None]

@@ -3,7 +3,8 @@ its cloud was built from, and compute the GT edges under its GT pose.
 
 `prepare --segmenter NAME` calls `make_annotator(NAME)` once per worker and then the annotator once per
 sample with the sample's contributing frames (`i2pbench.convert.hooks.ContributingFrame`: frame number,
-image and depth on the stored grid, K, `T_cloud_cam`); `i2pbench segment` does the same on an existing
+image and depth on the stored grid, K, `T_cloud_cam`, raw files, and for LiDAR frames the scan's points);
+`i2pbench segment` does the same on an existing
 dataset. An `Annotator` caches 2D label maps per frame and fused 3D segments per cloud, since a
 fragment's frames and cloud are shared by all the images paired with it.
 """
@@ -30,7 +31,8 @@ from .fusion import FusionConfig, LabelledView, fuse_segments, select_frames
 
 class FrameLike(Protocol):
     """What the annotator reads of a contributing frame (`ContributingFrame` has these; `files`, the raw
-    files by role, is optional and only needed by the `masks` and `oracle` segmenters)."""
+    files by role, is optional and only needed by the `masks` and `oracle` segmenters; `sensor_points`, a
+    LiDAR frame's own scan in cloud coordinates, is optional too)."""
 
     frame: int
     image: np.ndarray
@@ -122,7 +124,10 @@ class Annotator:
 
         def fuse() -> np.ndarray:
             views = [
-                LabelledView(self.frame_labels(sample, f), np.asarray(f.K, float), invert(np.asarray(f.T_cloud_cam, float)), f.depth_m)
+                LabelledView(
+                    self.frame_labels(sample, f), np.asarray(f.K, float), invert(np.asarray(f.T_cloud_cam, float)), f.depth_m,
+                    getattr(f, "sensor_points", None),
+                )
                 for f in chosen
             ]
             return fuse_segments(points, views, self.fusion)
@@ -131,8 +136,8 @@ class Annotator:
 
     def __call__(self, sample: Sample, frames: Sequence[FrameLike]) -> Sample:
         """Set `sample.seg2d`, `seg3d` and `edges` in place (nothing else changes) and return the sample.
-        With no contributing frames (converters that build clouds themselves, e.g. KITTI), the sample's
-        own image (and depth, if any) is the only frame fused."""
+        With no contributing frames (a converter that builds clouds itself and offers no
+        `contributing_frames`), the sample's own image (and depth, if any) is the only frame fused."""
         frames = list(frames) or [own_view(sample)]
         seg2d = self.image_labels(sample, frames)
         seg3d = self.cloud_segments(sample, frames)

@@ -9,8 +9,18 @@ Algorithm (`fuse_segments`):
    z-buffer of the cloud itself, splatted by `splat_radius` pixels, where the frame has no depth).
    This is the exact dual of back-projecting the frame's labelled depth pixels into the cloud's frame and
    giving each to the cloud point it lands on; it labels each point without a nearest-neighbour search.
-   Frames without depth (KITTI: each fused scan's camera) go through the same path, with the cloud's
-   z-buffer deciding occlusion. Each (frame, 2D label) pair becomes a *fragment*: a set of cloud points.
+   A frame with no depth image but with the points its own range sensor measured (`sensor_points`:
+   KITTI, where every fused scan j is a frame with scan j's points and camera j's colour image) labels
+   only the cloud points that scan saw: the scan's points are z-buffered into camera j (splatted by
+   `splat_radius`), and a cloud point takes the label of its pixel in image j when it lies within
+   `abs_tol + rel_tol * z` of that surface, in front or behind. This is the LiDAR analogue of the depth
+   test above (scan j is frame j's depth). We do not let every cloud point visible in camera j vote:
+   the cloud fuses 2k+1 scans, so behind the sparse, splatted z-buffer of a near object the points of
+   other scans show through the gaps and would take the near object's label; restricting each image to
+   its own scan's points (which the camera, 0.27 m from the LiDAR, sees from almost the same place)
+   removes that, and the other scans' images label the rest. A frame with neither depth nor sensor
+   points falls back to the cloud's own z-buffer. Each (frame, 2D label) pair becomes a *fragment*: a
+   set of cloud points.
    The cloud is voxel-downsampled, so a point is a voxel and a fragment is a set of voxel votes.
 2. Bidirectional merging. Two fragments of different frames are compared only where both frames saw
    labelled points: with `shared` their common points, `ratio_a = shared / |a ∩ labelled in b's frame|`
@@ -34,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry import pixel_index, project, transform, visible_points
+from ..geometry import pixel_index, project, transform, visible_points, zbuffer
 
 
 @dataclass(frozen=True)
@@ -58,13 +68,15 @@ class FusionConfig:
 
 @dataclass
 class LabelledView:
-    """A frame's 2D labels (HxW, 0 = none) with its camera: K, the pose mapping cloud points into it, and
-    its depth in metres (registered to the labels, 0 = missing) or None."""
+    """A frame's 2D labels (HxW, 0 = none) with its camera: K, the pose mapping cloud points into it, its
+    depth in metres (registered to the labels, 0 = missing) or None, and, for a frame without depth,
+    the points its own sensor measured in cloud coordinates (a LiDAR scan) or None."""
 
     labels: np.ndarray
     K: np.ndarray
     T_cam_from_cloud: np.ndarray
     depth_m: np.ndarray | None = None
+    sensor_points: np.ndarray | None = None
 
 
 def select_frames(n_frames: int, max_frames: int) -> list[int]:
@@ -74,13 +86,28 @@ def select_frames(n_frames: int, max_frames: int) -> list[int]:
     return sorted(set(np.linspace(0, n_frames - 1, max_frames).round().astype(int).tolist()))
 
 
+def measured_points(points_cam: np.ndarray, sensor_cam: np.ndarray, K: np.ndarray, width: int, height: int, config: FusionConfig) -> np.ndarray:
+    """Mask of the points (camera coordinates) that lie on the surface the sensor's own points make in
+    this camera: within `abs_tol + rel_tol * z` of their splatted z-buffer, on either side."""
+    surface = zbuffer(sensor_cam[sensor_cam[:, 2] > 0], K, width, height, config.splat_radius)
+    uv, z = project(points_cam, K)
+    col, row, inside = pixel_index(uv, width, height)
+    found = np.zeros(len(points_cam), bool)
+    idx = np.nonzero(inside & (z > 0))[0]
+    found[idx] = np.abs(z[idx] - surface[row[idx], col[idx]]) <= config.abs_tol + config.rel_tol * z[idx]
+    return found
+
+
 def transfer_labels(points: np.ndarray, view: LabelledView, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the cloud points visible in the view that land on a labelled pixel, and those labels."""
     h, w = view.labels.shape
     cam = transform(view.T_cam_from_cloud, points.astype(np.float64))
-    vis = np.nonzero(
-        visible_points(cam, view.K, w, h, view.depth_m, config.splat_radius, config.rel_tol, config.abs_tol)
-    )[0]
+    if view.depth_m is None and view.sensor_points is not None:
+        vis = np.nonzero(measured_points(cam, transform(view.T_cam_from_cloud, view.sensor_points.astype(np.float64)), view.K, w, h, config))[0]
+    else:
+        vis = np.nonzero(
+            visible_points(cam, view.K, w, h, view.depth_m, config.splat_radius, config.rel_tol, config.abs_tol)
+        )[0]
     col, row, _ = pixel_index(project(cam[vis], view.K)[0], w, h)
     labels = view.labels[row, col].astype(np.int64)
     keep = labels > 0

@@ -4,7 +4,9 @@ The RGB-D converters store, per sample, the raw files of its image (`source["raw
 the raw root), the frames fused into its cloud (`source["cloud"]["fused_frames"]`) and the cloud's anchor
 frame (`source["anchor_frame"]`). With the raw root and the dataset's manifest parameters, the same
 converter reloads those frames exactly as `prepare` did (resize, depth registration), so `i2pbench
-segment` fuses the same frames. Anything missing means the caller falls back to the sample's own view.
+segment` fuses the same frames. A converter that builds clouds itself provides
+`contributing_frames(sample, config)` (KITTI: one frame per fused scan), which `prepare` calls too.
+Anything missing means the caller falls back to the sample's own view.
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ class RawFrames:
     def contributing(self, sample: Sample) -> list[ContributingFrame]:
         """The sample's contributing frames, posed in its cloud's frame; raises KeyError/FrameError/
         ConversionError naming what is missing."""
+        custom = getattr(self.converter, "contributing_frames", None)
+        if custom is not None:
+            return custom(sample, self.config)
         cloud = sample.source.get("cloud") or {}
         fused, anchor = cloud.get("fused_frames"), sample.source.get("anchor_frame")
         if not fused or anchor is None:
