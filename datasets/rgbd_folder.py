@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from i2pbench.config import ConfigError
+from i2pbench.config import ConfigError, check_choice
 from i2pbench.convert.base import Converter, ConversionError, FrameError, FrameRef, register
 from i2pbench.convert.rawio import pose_from_quaternion, read_colour, read_depth, read_matrix
 from i2pbench.format import SPLITS
@@ -48,8 +48,7 @@ class RGBDFolderOptions:
     def __post_init__(self):
         if not self.depth_scale > 0:
             raise ConfigError(f"rgbd-folder option depth_scale must be positive, got {self.depth_scale}")
-        if self.split not in SPLITS:
-            raise ConfigError(f"rgbd-folder option split must be one of {SPLITS}, got {self.split!r}")
+        check_choice("rgbd-folder option split", self.split, SPLITS)
 
 
 def read_intrinsics(folder: Path) -> np.ndarray:

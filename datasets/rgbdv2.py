@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from i2pbench.config import ConfigError
+from i2pbench.config import check_choice
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, register
 from i2pbench.convert.cloud import in_frustum, voxel_downsample
 from i2pbench.convert.config import PrepareConfig
@@ -65,8 +65,7 @@ class RgbdV2Options:
     cloud: str = "fuse"
 
     def __post_init__(self):
-        if self.cloud not in CLOUD_SOURCES:
-            raise ConfigError(f"rgbdv2 option cloud must be one of {CLOUD_SOURCES}, got {self.cloud!r}")
+        check_choice("rgbdv2 option cloud", self.cloud, CLOUD_SOURCES)
 
 
 @register

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from i2pbench.config import ConfigError
+from i2pbench.config import check_choice
 from i2pbench.convert.base import Converter, ConversionError, FrameError, FrameRef, register
 from i2pbench.convert.rawio import read_colour, read_depth, read_matrix
 from i2pbench.convert.registration import register_depth
@@ -49,8 +49,7 @@ class ScanNetOptions:
     split_dir: str | None = None
 
     def __post_init__(self):
-        if self.source not in SOURCES:
-            raise ConfigError(f"scannet option source must be one of {SOURCES}, got {self.source!r}")
+        check_choice("scannet option source", self.source, SOURCES)
 
 
 @dataclass(frozen=True)

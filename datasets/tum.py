@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from i2pbench.config import ConfigError
+from i2pbench.config import check_choice
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, register
 from i2pbench.convert.rawio import pose_from_quaternion, read_colour, read_depth
 from i2pbench.format import SPLITS
@@ -110,8 +110,7 @@ class TumOptions:
     split: str = "test"
 
     def __post_init__(self):
-        if self.split not in SPLITS:
-            raise ConfigError(f"tum option split must be one of {SPLITS}, got {self.split!r}")
+        check_choice("tum option split", self.split, SPLITS)
 
 
 @register

@@ -25,6 +25,12 @@ class ConfigError(ValueError):
     """A configuration mapping does not fit its dataclass; the message names the source and key."""
 
 
+def check_choice(what: str, value: Any, choices: Any) -> None:
+    """Raise ConfigError "`what` must be one of `choices`, got `value`" unless `value` is in `choices`."""
+    if value not in choices:
+        raise ConfigError(f"{what} must be one of {choices}, got {value!r}")
+
+
 def _check_value(value: Any, annotation: Any, where: str, key: str) -> Any:
     """Check (and lightly coerce: int -> float, list -> tuple) the value of `key` against a type hint."""
     origin = typing.get_origin(annotation)
@@ -84,15 +90,21 @@ def _check_value(value: Any, annotation: Any, where: str, key: str) -> Any:
     return value
 
 
+def check_known_keys(cls: type, data: Mapping[str, Any], where: str, prefix: str = "") -> None:
+    """Raise ConfigError naming `where` and every key of `data` that is not an init field of dataclass `cls`."""
+    fields = sorted(f.name for f in dataclasses.fields(cls) if f.init)
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        names = ", ".join(f"'{prefix}{k}'" for k in unknown)
+        raise ConfigError(f"{where}: unknown key {names}; allowed here: {', '.join(fields)}")
+
+
 def from_mapping(cls: type[C], data: Mapping[str, Any] | None, where: str, prefix: str = "") -> C:
     """An instance of dataclass `cls` from `data`; unknown keys, missing required keys and values of
     the wrong type or range raise ConfigError naming `where` and the key (nested keys as `a.b[2].c`)."""
     data = dict(data or {})
+    check_known_keys(cls, data, where, prefix)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        names = ", ".join(f"'{prefix}{k}'" for k in unknown)
-        raise ConfigError(f"{where}: unknown key {names}; allowed here: {', '.join(sorted(fields))}")
     hints = typing.get_type_hints(cls)
     values = {}
     for name, f in fields.items():

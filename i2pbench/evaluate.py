@@ -11,7 +11,6 @@ Metric definitions follow 2D3D-MATR (REFERENCE.md section 2); `definitions(confi
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -31,7 +30,8 @@ from .metrics import (
     rotation_error_deg,
     translation_error,
 )
-from .pose import SETTINGS, PoseConfig, check_keys, estimate_pose
+from .config import from_mapping
+from .pose import SETTINGS, PoseConfig, estimate_pose
 from .sample import Sample
 
 # Per-sample status: `ok` = a pose was scored; the others are failed registrations (RR = 0).
@@ -79,7 +79,7 @@ class EvalConfig:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "EvalConfig":
         """An EvalConfig from a mapping (e.g. a protocol's TOML table); an unknown key is an error naming it."""
-        return cls(**check_keys(cls, dict(values)))
+        return from_mapping(cls, values, "evaluation settings")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -349,23 +349,22 @@ def definitions(config: EvalConfig) -> dict[str, str]:
 
 def write_evaluation(out_dir: str | Path, results: pd.DataFrame, summary: dict[str, Any]) -> tuple[Path, Path]:
     """Write `results.parquet` and `summary.json` into `out_dir` (each atomically)."""
-    from .store import write_json_atomic
+    from .store import write_frame_atomic, write_json_atomic
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     results_path, summary_path = out_dir / "results.parquet", out_dir / "summary.json"
-    tmp = out_dir / ".results.parquet.tmp"
-    results.to_parquet(tmp, index=False)
-    os.replace(tmp, results_path)
+    write_frame_atomic(results_path, results)
     write_json_atomic(summary_path, summary)
     return results_path, summary_path
 
 
-def _fmt(value: Any, digits: int = 3) -> str:
+def format_cell(value: Any, digits: int = 3) -> str:
+    """A summary value as a table cell: `-` for None, floats to `digits` decimals, lists element-wise."""
     if value is None:
         return "-"
     if isinstance(value, list):
-        return "[" + ", ".join(_fmt(v, digits) for v in value) + "]"
+        return "[" + ", ".join(format_cell(v, digits) for v in value) + "]"
     if isinstance(value, float):
         return f"{value:.{digits}f}"
     return str(value)
@@ -379,7 +378,7 @@ def summary_table(summary: dict[str, Any], tablefmt: str = "simple") -> str:
     digits = {"RMSE": 4, "RTE": 4, "RRE": 2}
 
     def cells(block: dict[str, Any]) -> list[str]:
-        return [_fmt(block.get(k), digits.get(k, 3)) for k in keys]
+        return [format_cell(block.get(k), digits.get(k, 3)) for k in keys]
 
     rows = [[name, *cells(block)] for name, block in summary["scenes"].items()]
     rows += [[f"{name} (mean of scenes)", *cells(block)] for name, block in summary["datasets"].items()]

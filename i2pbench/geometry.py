@@ -98,17 +98,23 @@ def lookup_depth(depth_m: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return out
 
 
+def nearest_per_pixel(flat: np.ndarray, depth: np.ndarray, size: int) -> np.ndarray:
+    """Flat float32 buffer of `size` pixels holding the smallest `depth` that lands on each flat pixel
+    index (inf where none lands)."""
+    buf = np.full(size, np.inf, np.float32)
+    depth = np.asarray(depth).astype(np.float32)
+    order = np.argsort(depth, kind="stable")
+    pixels, first = np.unique(flat[order], return_index=True)  # nearest point per pixel
+    buf[pixels] = depth[order][first]
+    return buf
+
+
 def zbuffer(points_cam: np.ndarray, K: np.ndarray, width: int, height: int, splat_radius: int = 0) -> np.ndarray:
     """HxW map of the nearest point depth per pixel (inf where empty); each point covers a square of
     half-size `splat_radius` pixels so that sparse clouds give closed surfaces."""
     uv, z = project(points_cam, K)
     col, row, inside = pixel_index(uv, width, height)
-    buf = np.full(height * width, np.inf, np.float32)
-    flat, depth = row[inside] * width + col[inside], z[inside].astype(np.float32)
-    order = np.argsort(depth, kind="stable")
-    pixels, first = np.unique(flat[order], return_index=True)  # nearest point per pixel
-    buf[pixels] = depth[order][first]
-    buf = buf.reshape(height, width)
+    buf = nearest_per_pixel(row[inside] * width + col[inside], z[inside], width * height).reshape(height, width)
     if splat_radius > 0:
         size = 2 * splat_radius + 1
         buf = cv2.erode(buf, np.ones((size, size), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)

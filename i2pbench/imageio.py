@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
@@ -36,19 +38,20 @@ def decode_gray16(data: bytes) -> np.ndarray:
     return image.astype(np.uint16, copy=False)
 
 
-def read_rgb(path) -> np.ndarray:
-    """Read a colour image file as RGB uint8; raises ImageDecodeError naming the file."""
+def _read_file(path, decode: Callable[[bytes], np.ndarray]) -> np.ndarray:
+    """`decode` applied to the file's bytes; an ImageDecodeError is re-raised naming the file."""
     try:
         with open(path, "rb") as handle:
-            return decode_rgb(handle.read())
+            return decode(handle.read())
     except ImageDecodeError as exc:
         raise ImageDecodeError(f"{path}: {exc}") from None
+
+
+def read_rgb(path) -> np.ndarray:
+    """Read a colour image file as RGB uint8; raises ImageDecodeError naming the file."""
+    return _read_file(path, decode_rgb)
 
 
 def read_gray16(path) -> np.ndarray:
     """Read a 16-bit (or 8-bit) single-channel PNG; raises ImageDecodeError naming the file."""
-    try:
-        with open(path, "rb") as handle:
-            return decode_gray16(handle.read())
-    except ImageDecodeError as exc:
-        raise ImageDecodeError(f"{path}: {exc}") from None
+    return _read_file(path, decode_gray16)

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import predictions
 from .config import from_mapping
-from .sample import Sample
+from .sample import ImageDerived, Sample
 
 ENTRY_POINT_GROUP = "i2pbench.methods"
 
@@ -89,7 +89,7 @@ def _read_only(array: np.ndarray | None) -> np.ndarray | None:
     return view
 
 
-class SampleView:
+class SampleView(ImageDerived):
     """What a method may see of a test sample: read-only arrays, no ground truth.
 
     Attributes: sample_id, dataset, scene, sequence, frame, split, image (HxWx3 uint8), depth (HxW
@@ -122,21 +122,6 @@ class SampleView:
 
     def __reduce__(self):
         raise TypeError("SampleView cannot be pickled")
-
-    @property
-    def height(self) -> int:
-        return int(self.image.shape[0])
-
-    @property
-    def width(self) -> int:
-        return int(self.image.shape[1])
-
-    @property
-    def depth_m(self) -> np.ndarray | None:
-        """Depth in metres as float32 (0 = missing), or None."""
-        if self.depth is None:
-            return None
-        return self.depth.astype(np.float32) / np.float32(self.depth_scale)
 
 
 @dataclass

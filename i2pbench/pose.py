@@ -12,12 +12,13 @@ Degenerate input (too few, non-finite, collinear) returns a failed `PoseResult`,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
 import numpy as np
 
+from .config import check_known_keys
 from .geometry import make_pose, project, transform
 
 SETTINGS = ("reference", "fast")
@@ -48,16 +49,8 @@ class PoseConfig:
         base = {"reference": cls(), "fast": cls(setting="fast", iterations=10000, refine=True)}
         if setting not in base:
             raise ValueError(f"pose setting must be one of {SETTINGS}, got {setting!r}")
-        return replace(base[setting], **check_keys(cls, overrides))
-
-
-def check_keys(cls: type, values: dict[str, Any]) -> dict[str, Any]:
-    """`values` unchanged when every key is a field of dataclass `cls`; else ValueError naming the unknown ones."""
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} key(s) {unknown}; known: {sorted(known)}")
-    return values
+        check_known_keys(cls, overrides, f"pose setting '{setting}' overrides")
+        return replace(base[setting], **overrides)
 
 
 @dataclass

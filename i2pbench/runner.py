@@ -38,7 +38,7 @@ from .protocol import Cell, Protocol
 from .reader import SampleReader
 from .runplan import DataIndex, FitJob, Job, MethodSpec, Plan, TestScene, TrainSamples, make_plan, resolve_methods
 from .sample import Sample
-from .store import parameters_key, write_json_atomic
+from .store import parameters_key, write_frame_atomic, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -153,9 +153,7 @@ def execute_job(job: Job) -> str:
     frame["job"] = job.key
     job_dir = Path(job.job_dir)
     job_dir.mkdir(parents=True, exist_ok=True)
-    tmp = job_dir / f".{JOB_RESULTS}.tmp"
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, job_dir / JOB_RESULTS)
+    write_frame_atomic(job_dir / JOB_RESULTS, frame)
     spec = {"key": job.key, "method": job.method.describe(), "name": job.method.name, "cell": job.cell, "test": to_mapping(job.test), "prior": to_mapping(job.prior), "prior_seed": job.prior_seed, "evaluation": job.evaluation}
     write_json_atomic(job_dir / JOB_SPEC, spec)
     return job.key
@@ -397,6 +395,7 @@ def run_benchmark(
     for lost in plan.missing:
         log.warning("protocol %s, cell %s: no %s/%s samples of split(s) %s in %s", protocol.name, lost["cell"], lost["dataset"], lost["scene"], lost["splits"], data)
     resolved = _resolved_config(protocol, specs, index, plan, {"save_correspondences": save_correspondences})
+    package_versions = versions()
     if not fit_only:
         check_run_config(run_dir, resolved, overwrite)
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -404,7 +403,7 @@ def run_benchmark(
             for path in (run_dir / RESULTS_FILE, run_dir / SUMMARY_FILE):
                 path.unlink(missing_ok=True)
             log.info("%s: removed %d stale job, model and correspondence folders", run_dir, remove_stale(run_dir, plan))
-        write_json_atomic(run_dir / CONFIG_FILE, {"resolved": resolved, "protocol_source": protocol.source, "data": str(Path(data).resolve()), "versions": versions()})
+        write_json_atomic(run_dir / CONFIG_FILE, {"resolved": resolved, "protocol_source": protocol.source, "data": str(Path(data).resolve()), "versions": package_versions})
 
     todo_fits = [f for f in plan.fit_jobs if not (Path(f.model_dir) / FIT_DONE).exists()]
     for _ in _progress(map_tasks(execute_fit, todo_fits, executor, workers), len(todo_fits), "training", progress):
@@ -418,10 +417,8 @@ def run_benchmark(
 
     frames = [pd.read_parquet(Path(j.job_dir) / JOB_RESULTS) for j in plan.jobs]
     results = pd.concat(frames, ignore_index=True)
-    tmp = run_dir / f".{RESULTS_FILE}.tmp"
-    results.to_parquet(tmp, index=False)
-    os.replace(tmp, run_dir / RESULTS_FILE)
-    run_info = {"versions": versions(), "jobs": {"total": len(plan.jobs), "run": len(todo), "skipped": len(plan.jobs) - len(todo), "fits": len(plan.fit_jobs)}}
+    write_frame_atomic(run_dir / RESULTS_FILE, results)
+    run_info = {"versions": package_versions, "jobs": {"total": len(plan.jobs), "run": len(todo), "skipped": len(plan.jobs) - len(todo), "fits": len(plan.fit_jobs)}}
     result.results = results
     result.summary = build_summary(protocol, specs, plan, results, index, run_info)
     write_json_atomic(run_dir / SUMMARY_FILE, result.summary)

@@ -14,8 +14,30 @@ from .format import sample_id as make_sample_id
 EDGE_DTYPE = np.dtype([("i", np.int32), ("j", np.int32), ("iou", np.float32)])
 
 
+class ImageDerived:
+    """`height`, `width` and `depth_m` derived from `image`, `depth` and `depth_scale` (shared by `Sample`
+    and the methods' `SampleView`)."""
+
+    __slots__ = ()
+
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
+
+    @property
+    def depth_m(self) -> np.ndarray | None:
+        """Depth in metres as float32 (0 = missing), or None."""
+        if self.depth is None:
+            return None
+        return self.depth.astype(np.float32) / np.float32(self.depth_scale)
+
+
 @dataclass
-class Sample:
+class Sample(ImageDerived):
     """One image-to-point-cloud sample, with every column as a typed numpy value.
 
     `depth` is the raw uint16 map (metres = depth / depth_scale, 0 = missing); use `depth_m`.
@@ -42,21 +64,6 @@ class Sample:
     @property
     def sample_id(self) -> str:
         return make_sample_id(self.dataset, self.scene, self.sequence, self.frame)
-
-    @property
-    def height(self) -> int:
-        return int(self.image.shape[0])
-
-    @property
-    def width(self) -> int:
-        return int(self.image.shape[1])
-
-    @property
-    def depth_m(self) -> np.ndarray | None:
-        """Depth in metres as float32 (0 = missing), or None."""
-        if self.depth is None:
-            return None
-        return self.depth.astype(np.float32) / np.float32(self.depth_scale)
 
 
 def edges_array(i, j, iou) -> np.ndarray:

@@ -12,7 +12,6 @@ import hashlib
 import json
 import logging
 import os
-import shutil
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -80,6 +79,13 @@ def write_json_atomic(path: Path, payload: Any) -> None:
     """Write JSON through a temporary file and a rename."""
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(payload, indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def write_frame_atomic(path: Path, frame: Any) -> None:
+    """Write a pandas DataFrame as Parquet (no index) through a temporary file and a rename."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    frame.to_parquet(tmp, index=False)
     os.replace(tmp, path)
 
 
@@ -249,9 +255,3 @@ class DatasetWriter:
             "files": {str(p.relative_to(self.dataset_dir)): sha256_file(p) for p in paths},
         }
         write_json_atomic(self.dataset_dir / MANIFEST, self.manifest)
-
-    def remove_scene(self, scene: str) -> None:
-        """Delete a scene's parts and its manifest entry."""
-        shutil.rmtree(self.dataset_dir / scene, ignore_errors=True)
-        if self.manifest["scenes"].pop(scene, None) is not None:
-            write_json_atomic(self.dataset_dir / MANIFEST, self.manifest)

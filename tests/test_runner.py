@@ -233,7 +233,7 @@ def test_training_runs_once_per_training_set(tmp_path, data):
 
 
 def test_run_layout_and_prior_sweep(tmp_path, data):
-    result = run(tmp_path, data, ["identity-prior", "oracle"], sweep="sweep = [[0.0, 0.0], [10.0, 0.2]]")
+    run(tmp_path, data, ["identity-prior", "oracle"], sweep="sweep = [[0.0, 0.0], [10.0, 0.2]]")
     rows = pd.read_parquet(tmp_path / "run" / "results.parquet")
     assert set(RESULT_COLUMNS) <= set(rows.columns)
     assert {"method", "cell", "test", "runtime_s", "time_predict_s", "time_pose_s", "prior_rotation_deg", "prior_level", "privileged"} <= set(rows.columns)

@@ -46,13 +46,11 @@ def load_run_inputs(protocol: str, methods: str, sets: list[str], max_samples: O
     return proto, names, overrides
 
 
-def _fmt(value: Any, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
-
-
 def print_summary(summary: dict[str, Any]) -> None:
     """One row per method and cell (means over the cell's test scenes), then failures and leak flags."""
     from tabulate import tabulate
+
+    from ..evaluate import format_cell as _fmt
 
     rows = []
     for method, entry in summary["methods"].items():

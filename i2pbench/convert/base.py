@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -122,14 +121,6 @@ class Converter:
     def split_of(self, scene: str, sequence: str) -> str:
         """The official split (`train`, `val` or `test`) of a sequence."""
         raise NotImplementedError
-
-    def iter_frames(self, scene: str, sequence: str) -> Iterator[RGBDFrame | FrameSkip]:
-        """Every frame of a sequence decoded, or a FrameSkip saying why it could not be."""
-        for ref in self.frame_refs(scene, sequence):
-            try:
-                yield self.load_frame(ref)
-            except FrameError as exc:
-                yield FrameSkip(ref.scene, ref.sequence, ref.frame, exc.path, exc.reason, exc.detail)
 
     def build_cloud(self, frames: list, anchor: int, config: PrepareConfig) -> tuple[np.ndarray, np.ndarray, dict]:
         """The cloud of a window of loaded frames (`pipeline.LoadedFrame`) in the coordinates of

@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from ..config import ConfigError, from_mapping, parse_assignments
+from ..config import ConfigError, check_choice, from_mapping, parse_assignments
 
 PAIRINGS = ("fragment", "single")
 
@@ -50,8 +50,7 @@ class PrepareConfig:
     segmenter: str | None = None
 
     def __post_init__(self):
-        if self.pairing not in PAIRINGS:
-            raise ConfigError(f"pairing must be one of {PAIRINGS}, got {self.pairing!r}")
+        check_choice("pairing", self.pairing, PAIRINGS)
         for name in ("fragment_frames", "stride", "max_points", "width", "height", "workers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")

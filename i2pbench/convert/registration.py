@@ -15,12 +15,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..geometry import backproject, pixel_index, project, transform, zbuffer
+from ..geometry import backproject, nearest_per_pixel, pixel_index, project, transform, zbuffer
 
 
 def _scatter_nearest(flat: np.ndarray, z: np.ndarray, width: int, height: int) -> np.ndarray:
-    buf = np.full(width * height, np.inf, np.float32)
-    np.minimum.at(buf, flat, z.astype(np.float32))
+    buf = nearest_per_pixel(flat, z, width * height)
     buf[~np.isfinite(buf)] = 0
     return buf.reshape(height, width)
 

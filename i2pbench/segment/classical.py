@@ -7,21 +7,15 @@ neighbour), which is 4x cheaper at the default of 2 and loses nothing at this gr
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
 from skimage.segmentation import felzenszwalb, slic
 
 from .base import Segmenter, merge_small_regions, register, resize_labels
-
-
-def _check_range(name: str, min_regions: int, max_regions: int, downscale: int) -> None:
-    if not 1 <= min_regions <= max_regions:
-        raise ValueError(f"{name}: need 1 <= min_regions <= max_regions, got {min_regions}, {max_regions}")
-    if downscale < 1:
-        raise ValueError(f"{name}: downscale must be >= 1, got {downscale}")
 
 
 def _shrink(image: np.ndarray, downscale: int) -> np.ndarray:
@@ -32,14 +26,12 @@ def _shrink(image: np.ndarray, downscale: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class FelzenszwalbConfig:
-    """`scale`, `sigma`, `min_size` as in skimage's felzenszwalb (at the working resolution); regions under
-    `min_area` full-resolution pixels are merged into neighbours and at most `max_regions` kept; when fewer
-    than `min_regions` come out, `scale` is halved (up to `retries` times)."""
+class CleanupConfig:
+    """The fields both segmenters share: the working resolution (`downscale`), the clean-up (`min_area`
+    full-resolution pixels, at most `max_regions`) and the retries while fewer than `min_regions` come out."""
 
-    scale: float = 400.0
-    sigma: float = 0.8
-    min_size: int = 50
+    segmenter: ClassVar[str]
+
     downscale: int = 2
     min_area: int = 600
     min_regions: int = 8
@@ -47,7 +39,38 @@ class FelzenszwalbConfig:
     retries: int = 3
 
     def __post_init__(self) -> None:
-        _check_range("felzenszwalb", self.min_regions, self.max_regions, self.downscale)
+        if not 1 <= self.min_regions <= self.max_regions:
+            raise ValueError(f"{self.segmenter}: need 1 <= min_regions <= max_regions, got {self.min_regions}, {self.max_regions}")
+        if self.downscale < 1:
+            raise ValueError(f"{self.segmenter}: downscale must be >= 1, got {self.downscale}")
+
+
+def _segment_with_retries(
+    image: np.ndarray, c: CleanupConfig, run: Callable[[np.ndarray, float], np.ndarray], param: float, divisor: float
+) -> np.ndarray:
+    """Labels of `run(small_image, param)` after clean-up, at full size; while fewer than `c.min_regions`
+    regions come out, `param` is divided by `divisor` and the segmenter re-run (up to `c.retries` times)."""
+    small = _shrink(image, c.downscale)
+    min_area = max(1, c.min_area // c.downscale**2)
+    for _ in range(c.retries + 1):
+        labels = merge_small_regions(run(small, param), min_area, c.max_regions)
+        if labels.max() >= c.min_regions:
+            break
+        param /= divisor
+    return resize_labels(labels, image.shape[:2])
+
+
+@dataclass(frozen=True)
+class FelzenszwalbConfig(CleanupConfig):
+    """`scale`, `sigma`, `min_size` as in skimage's felzenszwalb (at the working resolution); regions under
+    `min_area` full-resolution pixels are merged into neighbours and at most `max_regions` kept; when fewer
+    than `min_regions` come out, `scale` is halved (up to `retries` times)."""
+
+    segmenter: ClassVar[str] = "felzenszwalb"
+
+    scale: float = 400.0
+    sigma: float = 0.8
+    min_size: int = 50
 
 
 @register
@@ -59,37 +82,26 @@ class FelzenszwalbSegmenter(Segmenter):
 
     def _segment(self, image: np.ndarray, files: Mapping[str, str]) -> np.ndarray:
         c = self.config
-        small = _shrink(image, c.downscale)
-        min_area = max(1, c.min_area // c.downscale**2)
-        scale = c.scale
-        for _ in range(c.retries + 1):
-            raw = felzenszwalb(small, scale=scale, sigma=c.sigma, min_size=c.min_size) + 1
-            labels = merge_small_regions(raw, min_area, c.max_regions)
-            if labels.max() >= c.min_regions:
-                break
-            scale /= 2
-        return resize_labels(labels, image.shape[:2])
+
+        def run(small: np.ndarray, scale: float) -> np.ndarray:
+            return felzenszwalb(small, scale=scale, sigma=c.sigma, min_size=c.min_size) + 1
+
+        return _segment_with_retries(image, c, run, c.scale, 2.0)
 
 
 @dataclass(frozen=True)
-class SlicConfig:
+class SlicConfig(CleanupConfig):
     """`n_segments`, `compactness`, `sigma`, `min_size_factor` as in skimage's slic (on Lab colour); clean-up
     as for felzenszwalb (`min_area` full-resolution pixels, at most `max_regions`). Fewer than
     `min_regions` happens on fine high-contrast texture, where slic's connectivity step swallows whole
     superpixels; then `min_size_factor` is divided by 5 (up to `retries` times)."""
 
+    segmenter: ClassVar[str] = "slic"
+
     n_segments: int = 48
     compactness: float = 12.0
     sigma: float = 1.0
     min_size_factor: float = 0.5
-    downscale: int = 2
-    min_area: int = 600
-    min_regions: int = 8
-    max_regions: int = 80
-    retries: int = 3
-
-    def __post_init__(self) -> None:
-        _check_range("slic", self.min_regions, self.max_regions, self.downscale)
 
 
 @register
@@ -101,13 +113,8 @@ class SlicSegmenter(Segmenter):
 
     def _segment(self, image: np.ndarray, files: Mapping[str, str]) -> np.ndarray:
         c = self.config
-        small = _shrink(image, c.downscale)
-        min_area = max(1, c.min_area // c.downscale**2)
-        min_size_factor = c.min_size_factor
-        for _ in range(c.retries + 1):
-            raw = slic(small, n_segments=c.n_segments, compactness=c.compactness, sigma=c.sigma, min_size_factor=min_size_factor, start_label=1)
-            labels = merge_small_regions(raw, min_area, c.max_regions)
-            if labels.max() >= c.min_regions:
-                break
-            min_size_factor /= 5
-        return resize_labels(labels, image.shape[:2])
+
+        def run(small: np.ndarray, min_size_factor: float) -> np.ndarray:
+            return slic(small, n_segments=c.n_segments, compactness=c.compactness, sigma=c.sigma, min_size_factor=min_size_factor, start_label=1)
+
+        return _segment_with_retries(image, c, run, c.min_size_factor, 5.0)

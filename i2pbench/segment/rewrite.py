@@ -49,7 +49,7 @@ class SegmentReport:
         return "\n".join(lines)
 
 
-def _raw_frames(dataset_dir: Path, raw_root: Path | None, report: SegmentReport):
+def _raw_frames(dataset_dir: Path, raw_root: Path | None):
     """A RawFrames loader for the dataset, or None (the reason is returned second)."""
     if raw_root is None:
         return None, "no --raw given"
@@ -118,13 +118,13 @@ def segment_dataset(
     parts = find_parts(root, datasets)
     if not parts:
         raise FileNotFoundError(f"{root}: no parts found")
+    raw = None if raw_root is None else Path(raw_root)
     loaders: dict[Path, tuple] = {}
     for part in parts:
         dataset_dir, scene = part.parents[1], part.parent.name
         if dataset_dir not in loaders:
-            loaders[dataset_dir] = _raw_frames(dataset_dir, None if raw_root is None else Path(raw_root), report)
+            loaders[dataset_dir] = _raw_frames(dataset_dir, raw)
         raw_frames, reason = loaders[dataset_dir]
-        raw = None if raw_root is None else Path(raw_root)
         count = rewrite_part(part, lambda s: annotator(s, _frames_of(s, raw_frames, reason, report, raw)), {"segmentation": record})
         report.samples += count
         manifest = read_manifest(dataset_dir)
