@@ -155,6 +155,9 @@ def validate_data(root: str | os.PathLike) -> ValidationReport:
     """Validate every part under a data root (or one part file)."""
     root = Path(root)
     report = ValidationReport()
+    if not root.exists():
+        report.errors.append(f"{root}: no such data root")
+        return report
     parts = find_parts(root)
     if not parts:
         report.errors.append(f"{root}: no part-*.parquet files found")

@@ -84,3 +84,10 @@ def test_show_writes_png(tmp_path):
     assert result.exit_code == 0 and out.read_bytes()[:4] == b"\x89PNG"
     missing = CliRunner().invoke(app, ["show", str(tmp_path), "toy/room/seq-01/7", "--out", str(out)])
     assert missing.exit_code == 1 and "toy/room/seq-01/7" in missing.output
+
+
+def test_missing_data_root_is_a_clear_error(tmp_path):
+    missing = tmp_path / "nowhere"
+    for args in (["validate", str(missing)], ["inspect", str(missing)], ["show", str(missing), "a/b/c/0", "--out", str(tmp_path / "x.png")]):
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 1 and "nowhere: no such data root" in result.output, args

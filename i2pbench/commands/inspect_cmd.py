@@ -18,7 +18,13 @@ def main(
 
     from ..dataset_stats import sample_table, scene_summary
 
-    summary = scene_summary(sample_table(data, datasets=dataset or None))
+    from ..reader import FormatError
+
+    try:
+        summary = scene_summary(sample_table(data, datasets=dataset or None))
+    except (FileNotFoundError, FormatError) as exc:
+        typer.secho(str(exc), fg="red", err=True)
+        raise typer.Exit(1)
     if summary.empty:
         typer.secho(f"{data}: no samples", fg="red", err=True)
         raise typer.Exit(1)
