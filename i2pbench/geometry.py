@@ -102,10 +102,7 @@ def nearest_per_pixel(flat: np.ndarray, depth: np.ndarray, size: int) -> np.ndar
     """Flat float32 buffer of `size` pixels holding the smallest `depth` that lands on each flat pixel
     index (inf where none lands)."""
     buf = np.full(size, np.inf, np.float32)
-    depth = np.asarray(depth).astype(np.float32)
-    order = np.argsort(depth, kind="stable")
-    pixels, first = np.unique(flat[order], return_index=True)  # nearest point per pixel
-    buf[pixels] = depth[order][first]
+    np.minimum.at(buf, flat, np.asarray(depth, np.float32))  # an unbuffered scatter-min (fast since numpy 1.25)
     return buf
 
 
