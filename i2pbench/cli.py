@@ -1,17 +1,11 @@
-"""The `i2pbench` command line: one sub-command per module in `i2pbench/commands/`."""
+"""The `i2pbench` command line: one sub-command per module in `i2pbench/commands/`, listed in the order
+of the workflow (raw data -> samples -> checks -> segments -> benchmark -> report)."""
 
 from __future__ import annotations
 
 import typer
 
-from .commands import inspect_cmd, show, validate
-from .commands import evaluate
-from .commands import report
-from .commands import demo
-from .commands import prepare
-from .commands import run, train
-from .commands import synth
-from .commands import segment
+from .commands import demo, evaluate, inspect_cmd, prepare, report, run, segment, show, synth, train, validate
 
 app = typer.Typer(
     name="i2pbench",
@@ -21,17 +15,17 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+app.command("synth")(synth.main)
+app.command("prepare")(prepare.main)
 app.command("validate")(validate.main)
 app.command("inspect")(inspect_cmd.main)
 app.command("show")(show.main)
+app.command("segment")(segment.main)
+app.command("train")(train.main)
+app.command("run")(run.main)
 app.command("evaluate")(evaluate.main)
 app.command("report")(report.main)
 app.command("demo")(demo.main)
-app.command("prepare")(prepare.main)
-app.command("run")(run.main)
-app.command("train")(train.main)
-app.command("synth")(synth.main)
-app.command("segment")(segment.main)
 
 
 if __name__ == "__main__":
