@@ -118,6 +118,36 @@ def zbuffer(points_cam: np.ndarray, K: np.ndarray, width: int, height: int, spla
     return buf
 
 
+def nearest_point_per_pixel(
+    points_cam: np.ndarray, K: np.ndarray, width: int, height: int, splat_radius: int = 0, resolution_m: float = 1e-4
+) -> tuple[np.ndarray, np.ndarray]:
+    """HxW depth (inf where empty) and index (-1 where empty) of the nearest camera-frame point seen at
+    each pixel; with `splat_radius`, each point covers a square of that half-size, nearest winning.
+
+    Depths are compared in `resolution_m` steps; within a step the lower point index wins."""
+    uv, z = project(points_cam, K)
+    col, row, inside = pixel_index(uv, width, height)
+    ids = np.flatnonzero(inside & (z > 0))
+    depth = np.full((height, width), np.inf, np.float32)
+    index = np.full((height, width), -1, np.int64)
+    if len(ids) == 0:
+        return depth, index
+    # One float64 key per point, depth step then point index: the smallest key is the nearest point.
+    slots = 2.0 ** np.ceil(np.log2(len(points_cam) + 1))
+    key = np.round(z[ids] / resolution_m) * slots + ids
+    if key.max() >= 2.0**53:
+        raise ValueError(f"depth {z[ids].max():.1f} m at {resolution_m} m steps over {len(points_cam)} points exceeds float64 keys")
+    keys = np.full((height, width), np.inf)
+    np.minimum.at(keys, (row[ids], col[ids]), key)
+    if splat_radius > 0:
+        size = 2 * splat_radius + 1
+        keys = cv2.erode(keys, np.ones((size, size), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+    found = np.isfinite(keys)
+    index[found] = np.mod(keys[found], slots).astype(np.int64)
+    depth[found] = z[index[found]]
+    return depth, index
+
+
 def visible_points(
     points_cam: np.ndarray,
     K: np.ndarray,

@@ -36,7 +36,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from i2pbench.geometry import pixel_index, project, seed_for, transform
+from i2pbench.geometry import nearest_point_per_pixel, pixel_index, seed_for, transform
 from i2pbench.method import Method, Prediction, SampleView
 from i2pbench.pose import estimate_pose
 
@@ -84,27 +84,7 @@ class Rendering:
 
 def render_cloud(points_cam: np.ndarray, colors: np.ndarray, K: np.ndarray, width: int, height: int, splat_radius: int, hole_fill_px: int) -> Rendering:
     """Z-buffered square splats of camera-frame points, with the index of the point behind each pixel."""
-    uv, z = project(points_cam, K)
-    col, row, inside = pixel_index(uv, width, height)
-    ids = np.flatnonzero(inside & (z > 0))
-    order = ids[np.argsort(z[ids], kind="stable")]
-    pixels, first = np.unique(row[order] * width + col[order], return_index=True)  # nearest point per pixel
-    depth0 = np.full(height * width, np.inf, np.float32)
-    index0 = np.full(height * width, -1, np.int64)
-    depth0[pixels], index0[pixels] = z[order[first]], order[first]
-    depth0, index0 = depth0.reshape(height, width), index0.reshape(height, width)
-    # Splat: a pixel's depth is the nearest among its (2r+1)^2 neighbours (a min filter, as
-    # geometry.zbuffer); its index is that of the neighbour holding that depth, found shift by shift.
-    r = splat_radius
-    depth = cv2.erode(depth0, np.ones((2 * r + 1,) * 2, np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
-    pad_d = np.pad(depth0, r, constant_values=np.inf)
-    pad_i = np.pad(index0, r, constant_values=-1)
-    index = np.full((height, width), -1, np.int64)
-    hit = np.empty((height, width), bool)
-    for dy in range(2 * r + 1):
-        for dx in range(2 * r + 1):
-            np.equal(pad_d[dy : dy + height, dx : dx + width], depth, out=hit)
-            np.copyto(index, pad_i[dy : dy + height, dx : dx + width], where=hit)
+    depth, index = nearest_point_per_pixel(points_cam, K, width, height, splat_radius)
     covered = index >= 0
     image = np.zeros((height, width, 3), np.uint8)
     image[covered] = colors[index[covered]]

@@ -65,3 +65,13 @@ def test_overlap_uses_image_depth_when_given():
     depth = np.full((480, 640), 2.0, np.float32)
     assert g.overlap_ratio(points, np.eye(4), K, 640, 480) == 1.0
     assert g.overlap_ratio(points, np.eye(4), K, 640, 480, depth) == 0.5
+
+
+def test_nearest_point_per_pixel_returns_the_front_point_and_splats():
+    # Two points on the optical axis (the nearer one is index 1), one far to the side.
+    points = np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 2.0], [1.0, 0.0, 2.0]])
+    depth, index = g.nearest_point_per_pixel(points, K, 640, 480)
+    assert index[240, 320] == 1 and depth[240, 320] == np.float32(2.0)
+    assert index[240, 570] == 2 and (index >= 0).sum() == 2
+    depth, index = g.nearest_point_per_pixel(points, K, 640, 480, splat_radius=2)
+    assert (index == 1).sum() == 25 and (index[238:243, 318:323] == 1).all() and np.isinf(depth[240, 317])

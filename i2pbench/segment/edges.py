@@ -11,11 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy import ndimage
 
-from ..geometry import pixel_index, project, transform, visible_points
+from ..geometry import nearest_point_per_pixel, transform, visible_points
 from ..sample import edges_array
 
 
@@ -52,18 +51,9 @@ def project_segments(
     out = np.full((height, width), -1, np.int32)
     if len(idx) == 0:
         return out
-    uv, z = project(cam[idx], K)
-    col, row, _ = pixel_index(uv, width, height)
-    # One float64 key per point: depth in 0.1 mm steps, then the segment id; a min filter keeps the nearest.
-    segment = seg3d[idx].astype(np.int64)
-    key = np.round(z * 1e4) * 65536.0 + segment
-    keys = np.full((height, width), np.inf)
-    np.minimum.at(keys, (row, col), key)
-    if config.splat_radius > 0:
-        size = 2 * config.splat_radius + 1
-        keys = cv2.erode(keys, np.ones((size, size), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
-    drawn = np.isfinite(keys)
-    out[drawn] = np.mod(keys[drawn], 65536.0).astype(np.int32)
+    _, nearest = nearest_point_per_pixel(cam[idx], K, width, height, config.splat_radius)
+    drawn = nearest >= 0
+    out[drawn] = seg3d[idx[nearest[drawn]]]
     if config.fill_radius > 0 and drawn.any() and not drawn.all():
         distance, (near_r, near_c) = ndimage.distance_transform_edt(~drawn, return_indices=True)
         fill = ~drawn & (distance <= config.fill_radius)
