@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from tabulate import tabulate
 from threadpoolctl import threadpool_limits
 
-from i2pbench.convert import PrepareConfig, get_converter
+from i2pbench.convert import PrepareConfig, CONVERTERS
 from i2pbench.convert.pipeline import prepare
 from i2pbench.reader import SampleReader
 
@@ -107,7 +107,7 @@ def main() -> None:
         out = Path(tempfile.mkdtemp(prefix="i2p-bench-out-"))
         config = PrepareConfig(fragment_frames=args.fragment_frames, workers=workers, min_overlap=0.0)
         start, cpu = time.perf_counter(), time.process_time()
-        summary = prepare(get_converter("7scenes")(args.raw), out, config, progress=False)
+        summary = prepare(CONVERTERS.get("7scenes")(args.raw), out, config, progress=False)
         seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
         samples[workers] = {s.sample_id: s for s in SampleReader(out)}
         written = sum(p.stat().st_size for p in out.rglob("*.parquet"))

@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from i2pbench.config import ConfigError, check_choice
-from i2pbench.convert.base import Converter, ConversionError, FrameError, FrameRef, register
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import pose_from_quaternion, read_colour, read_depth, read_matrix
 from i2pbench.format import SPLITS
 from i2pbench.frames import RGBDFrame
 
-from .tum import nearest, read_groundtruth
+from .tum.converter import nearest, read_groundtruth
 
 TRAJECTORY_FILES = ("trajectory.txt", "groundtruth.txt")
 INTRINSIC_FILES = ("intrinsic.json", "intrinsic.txt", "K.txt")
@@ -84,7 +84,6 @@ def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return stamps[order], poses
 
 
-@register
 class RGBDFolderConverter(Converter):
     """Self-collected RGB-D folders; see the module docstring."""
 

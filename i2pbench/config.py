@@ -6,23 +6,17 @@ Every error names where the mapping came from (a file, a method, a CLI option) a
 from __future__ import annotations
 
 import dataclasses
-import sys
 import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from .errors import ConfigError
+
+import tomllib
 
 C = TypeVar("C")
-
-
-class ConfigError(ValueError):
-    """A configuration mapping does not fit its dataclass; the message names the source and key."""
 
 
 def check_choice(what: str, value: Any, choices: Any) -> None:

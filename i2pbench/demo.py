@@ -2,8 +2,7 @@
 
 Stages, each under OUT/ and each reused by a rerun when its inputs did not change:
 1. `raw`: synthetic 7-Scenes-layout scenes (`i2pbench.synth.synthesize`);
-2. `data`: `prepare 7scenes` (2D3D-MATR fragments), with 2D/3D segments and GT edges when the
-   segmentation package is installed (`--segmenter`);
+2. `data`: `prepare 7scenes` (2D3D-MATR fragments), with 2D/3D segments and GT edges (`--segmenter`);
 3. `run`: the `demo` protocol (perturbed pose prior, RR at the protocol's threshold, a prior-noise sweep)
    for the chosen methods (`i2pbench.runner.run_benchmark`; finished jobs are skipped);
 4. `report`: the paper-style tables and the figures (`i2pbench.reports.build.write_report`).
@@ -13,7 +12,6 @@ and the ones after it.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import time
 from collections.abc import Callable
@@ -27,7 +25,7 @@ DEFAULT_METHODS = ("identity-prior", "oracle", "render-match")
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """Settings of a demo run. `segmenter` is used only when `i2pbench.segment` is installed (None = off)."""
+    """Settings of a demo run (`segmenter` None = no segments)."""
 
     scenes: int = 2
     frames: int = 24  # per synthetic sequence (each scene has a train and a test sequence)
@@ -69,14 +67,12 @@ class DemoResult:
     segmenter: str | None = None
 
 
-def available_segmenter(name: str | None) -> str | None:
-    """`name` when the segmentation package is installed (else None: the demo goes on without segments)."""
-    if name is None or importlib.util.find_spec("i2pbench.segment") is None:
-        return None
-    from .segment import SEGMENTERS
+def checked_segmenter(name: str | None) -> str | None:
+    """`name` when it names a known segmenter (PluginError listing them otherwise); None = no segments."""
+    if name is not None:
+        from .segment import SEGMENTERS
 
-    if name not in SEGMENTERS:
-        raise ValueError(f"unknown segmenter {name!r}; known: {', '.join(sorted(SEGMENTERS))}")
+        SEGMENTERS.get(name)
     return name
 
 
@@ -93,8 +89,10 @@ def _write_stamp(out: Path, stamp: dict[str, Any]) -> None:
 
 def run_demo(out: str | Path = "runs/demo", config: DemoConfig | None = None, echo: Callable[[str], None] = print, progress: bool = True) -> DemoResult:
     """Run (or resume) the demo under `out`; see the module docstring."""
-    from .convert import PrepareConfig, get_converter
+    from .convert import CONVERTERS, PrepareConfig
     from .convert.pipeline import prepare
+    from .executor import ExecutorConfig
+    from .segment import annotator_factory
     from .protocol import load_protocol
     from .reports.build import write_report
     from .runner import run_benchmark
@@ -103,7 +101,8 @@ def run_demo(out: str | Path = "runs/demo", config: DemoConfig | None = None, ec
     config = config or DemoConfig()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    segmenter = available_segmenter(config.segmenter)
+    segmenter = checked_segmenter(config.segmenter)
+    executor = ExecutorConfig("process" if config.workers > 1 else "local", config.workers)
     settings = config.stage_settings(segmenter)
     stamp = _read_stamp(out)
     result = DemoResult(out, out / "report", segmenter=segmenter)
@@ -118,17 +117,16 @@ def run_demo(out: str | Path = "runs/demo", config: DemoConfig | None = None, ec
         # Data finished earlier with other settings, or made from raw data that was just redone: replace
         # it. An interrupted data stage (no stamp yet) on unchanged raw data resumes scene by scene.
         replace = "data" in stamp or redo_rest
-        prepare_config = PrepareConfig(fragment_frames=config.fragment_frames, stride=config.stride, segmenter=segmenter, workers=config.workers)
-        summary = prepare(get_converter("7scenes")(raw), data, prepare_config, overwrite=replace, progress=progress)
+        prepare_config = PrepareConfig(fragment_frames=config.fragment_frames, stride=config.stride, segmenter=segmenter)
+        summary = prepare(CONVERTERS.get("7scenes")(raw), data, prepare_config, overwrite=replace, progress=progress, executor=executor, annotator=annotator_factory(segmenter))
         skipped = sum(summary.skipped_total().values())
         echo(f"      {summary.n_samples} samples written, {skipped} frames skipped" + ("" if segmenter else " (no segments)"))
         return True
 
     def make_run() -> bool:
         protocol = load_protocol("demo").with_options(max_per_scene=config.max_samples)
-        executor = "process" if config.workers > 1 else "local"
         # overwrite: a changed method list or data replaces the stale jobs; jobs with unchanged hashes are kept.
-        outcome = run_benchmark(protocol, data, run_dir, list(config.methods), executor=executor, workers=config.workers, overwrite=True, progress=progress)
+        outcome = run_benchmark(protocol, data, run_dir, list(config.methods), executor=executor, overwrite=True, progress=progress)
         echo(f"      {outcome.jobs_run} jobs run, {outcome.jobs_skipped} reused; {len(outcome.results)} scored (method, sample, prior level) rows")
         return outcome.jobs_run + outcome.fits_run > 0 or stamp.get("run") != settings["run"]
 

@@ -1,40 +1,229 @@
-"""One `map_tasks(task, items)` over two back ends: `local` (sequential, in this process) and `process`
-(a pool of spawned worker processes; `task` and items must be picklable, i.e. module-level).
+"""One way to run many tasks: `map_tasks(task, items, config)` over three back ends.
 
-Results are yielded as tasks finish (completion order for `process`), so callers can show progress.
-An exception raised by a task propagates to the caller.
+- `local`: in this process, one after another;
+- `process`: a pool of `workers` worker processes started with `spawn` (the one start method used
+  everywhere: safe beside torch/OpenMP threads); workers ignore Ctrl-C (the parent handles it and
+  terminates them) and die with their parent, even after a SIGKILL of it (Linux `PR_SET_PDEATHSIG`),
+  so no worker, and then no resource tracker, outlives it;
+- `ray`: Ray tasks (or one actor per worker when the tasks need per-worker state), on a private local
+  Ray started with `workers` CPUs, or on the cluster at `address` (`pip install -e ".[ray]"`).
+
+Every item yields an `Outcome`: a task's exception does not propagate, it is returned (with the worker's
+traceback) for the caller to record or re-raise (`Outcome.result()`). `setup(*setup_args)` runs once in
+every worker before its first task (e.g. loading a model or a converter into a module global that the
+task reads); `resources(item)` gives Ray's per-task resources (e.g. `{"num_gpus": 1}`).
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import TypeVar
+import os
+import pickle
+import signal
+import sys
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, Literal, TypeVar
+
+from .errors import ConfigError
 
 T = TypeVar("T")
 R = TypeVar("R")
 
-EXECUTORS = ("local", "process")
+EXECUTORS = ("local", "process", "ray")
+PR_SET_PDEATHSIG = 1
 
 
-def map_tasks(task: Callable[[T], R], items: Iterable[T], executor: str = "local", workers: int = 1) -> Iterator[R]:
-    """`task(item)` for every item, on the chosen back end, yielded as each finishes."""
-    if executor not in EXECUTORS:
-        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
-    if workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
-    items = list(items)
-    if executor == "local" or not items:
-        for item in items:
-            yield task(item)
-        return
-    # spawn, not fork: forking a process that already runs torch/OpenMP threads can deadlock
-    with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(task, item) for item in items]
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Where tasks run.
+
+    executor: `local` (in this process), `process` (a pool of worker processes) or `ray` (Ray tasks on a
+      private local Ray, or on the cluster at `address`; needs the `ray` extra).
+    workers: worker processes (`process`), or CPUs of the private local Ray (`ray` without `address`).
+    address: Ray only: the address of a running cluster (`ray start --head` prints it; `auto` joins the one
+      started on this machine); outputs must then live on a file system every node sees.
+    """
+
+    executor: Literal["local", "process", "ray"] = "local"
+    workers: int = 1
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.executor not in EXECUTORS:
+            raise ConfigError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
+        if self.workers < 1:
+            raise ConfigError(f"workers must be at least 1, got {self.workers}")
+        if self.address is not None and self.executor != "ray":
+            raise ConfigError(f"address {self.address!r} is a Ray cluster address: it needs executor = 'ray'")
+
+
+class RemoteTraceback(Exception):
+    """The traceback of a task's exception in the worker that ran it (the `__cause__` of the re-raise)."""
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+@dataclass
+class Outcome(Generic[T, R]):
+    """What one task gave: its value, or the exception it raised and that exception's traceback text."""
+
+    index: int
+    item: T
+    value: R | None = None
+    exception: BaseException | None = None
+    traceback: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.exception is None
+
+    def result(self) -> R:
+        """The value; re-raises the task's exception (chained to the worker's traceback) when it failed."""
+        if self.exception is not None:
+            raise self.exception from RemoteTraceback(self.traceback)
+        return self.value  # type: ignore[return-value]
+
+
+def _guarded(task: Callable[[T], R], item: T) -> tuple[Any, BaseException | None, str]:
+    """(value, None, "") or (None, exception, traceback); an exception that cannot be pickled back is
+    replaced by a RuntimeError with its text."""
+    try:
+        return task(item), None, ""
+    except Exception as exc:
+        text = traceback.format_exc()
         try:
-            for future in as_completed(futures):
-                yield future.result()
-        finally:
-            for future in futures:
-                future.cancel()
+            pickle.dumps(exc)
+        except Exception:
+            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+        return None, exc, text
+
+
+def die_with_parent(parent: int) -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux); exit now if it already has."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _worker_init(parent: int, setup: Callable[..., None] | None, setup_args: tuple) -> None:
+    die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    if setup is not None:
+        setup(*setup_args)
+
+
+def _local(task, items: Sequence, setup, setup_args) -> Iterator[Outcome]:
+    if setup is not None:
+        setup(*setup_args)
+    for k, item in enumerate(items):
+        yield Outcome(k, item, *_guarded(task, item))
+
+
+def _process(task, items: Sequence, workers: int, setup, setup_args, ordered: bool) -> Iterator[Outcome]:
+    context = multiprocessing.get_context("spawn")
+    pool = context.Pool(min(workers, len(items)), initializer=_worker_init, initargs=(os.getpid(), setup, setup_args))
+    try:
+        if ordered:  # in item order, at most 2 x workers in flight (results of later items wait in memory)
+            pending: deque = deque()
+            todo = iter(enumerate(items))
+            for k, item in todo:
+                pending.append((k, item, pool.apply_async(_guarded, (task, item))))
+                if len(pending) >= 2 * workers:
+                    break
+            while pending:
+                k, item, handle = pending.popleft()
+                yield Outcome(k, item, *handle.get())
+                for k2, item2 in todo:
+                    pending.append((k2, item2, pool.apply_async(_guarded, (task, item2))))
+                    break
+        else:
+            for k, (value, exc, text) in pool.imap_unordered(_indexed, [(k, task, item) for k, item in enumerate(items)]):
+                yield Outcome(k, items[k], value, exc, text)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+
+
+def _indexed(job: tuple[int, Callable, Any]) -> tuple[int, tuple]:
+    k, task, item = job
+    return k, _guarded(task, item)
+
+
+def _ray(task, items: Sequence, config: ExecutorConfig, setup, setup_args, ordered: bool, resources) -> Iterator[Outcome]:
+    ray = ensure_ray(config)
+    if setup is not None:  # per-worker state: one actor per worker, each set up once
+        actor = ray.remote(_RayWorker)
+        pool = ray.util.ActorPool([actor.remote(setup, setup_args) for _ in range(min(config.workers, len(items)))])
+        mapped = (pool.map if ordered else pool.map_unordered)(lambda a, job: a.run.remote(*job), [(k, task, item) for k, item in enumerate(items)])
+        for k, outcome in mapped:
+            yield Outcome(k, items[k], *outcome)
+        return
+    remote = ray.remote(_indexed)
+    refs = [remote.options(**(resources(item) if resources else {})).remote((k, task, item)) for k, item in enumerate(items)]
+    if ordered:
+        for ref in refs:
+            k, outcome = ray.get(ref)
+            yield Outcome(k, items[k], *outcome)
+        return
+    while refs:
+        done, refs = ray.wait(refs, num_returns=1)
+        k, outcome = ray.get(done[0])
+        yield Outcome(k, items[k], *outcome)
+
+
+class _RayWorker:
+    """A Ray actor holding per-worker state made by `setup`."""
+
+    def __init__(self, setup: Callable[..., None], setup_args: tuple):
+        setup(*setup_args)
+
+    def run(self, k: int, task: Callable, item: Any) -> tuple[int, tuple]:
+        return k, _guarded(task, item)
+
+
+def ensure_ray(config: ExecutorConfig):
+    """The `ray` module, initialised once per process: the cluster at `config.address`, or a private local
+    Ray with `config.workers` CPUs whose workers import what this process imports (same sys.path)."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError('executor "ray" needs Ray: pip install -e ".[ray]" (or pip install "ray>=2.9")') from None
+    if not ray.is_initialized():
+        if config.address:
+            ray.init(address=config.address, log_to_driver=False)
+        else:
+            env = {"PYTHONPATH": os.pathsep.join(os.path.abspath(p) for p in sys.path if p)}
+            ray.init(num_cpus=config.workers, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
+    return ray
+
+
+def map_tasks(
+    task: Callable[[T], R],
+    items: Iterable[T],
+    config: ExecutorConfig = ExecutorConfig(),
+    setup: Callable[..., None] | None = None,
+    setup_args: tuple = (),
+    ordered: bool = False,
+    resources: Callable[[T], dict[str, float]] | None = None,
+) -> Iterator[Outcome[T, R]]:
+    """An `Outcome` for every item, on the configured back end: in item order with `ordered` (as each
+    finishes otherwise). `task`, `setup` and the items must be picklable (module-level) for `process` and
+    `ray`; see the module docstring."""
+    items = list(items)
+    if not items:
+        return
+    if config.executor == "local":
+        yield from _local(task, items, setup, setup_args)
+    elif config.executor == "process":
+        yield from _process(task, items, config.workers, setup, setup_args, ordered)
+    else:
+        yield from _ray(task, items, config, setup, setup_args, ordered, resources)

@@ -37,6 +37,13 @@ def transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
+def is_near_identity(T: np.ndarray, rotation_deg: float = 1.0, translation: float = 0.01) -> bool:
+    """True when a pose is within `rotation_deg` degrees and `translation` (its units) of the identity."""
+    T = np.asarray(T, float)
+    angle = np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    return bool(angle < rotation_deg and np.linalg.norm(T[:3, 3]) < translation)
+
+
 def is_rigid(T: np.ndarray, tol: float = 1e-4) -> bool:
     """True for a finite 4x4 with an orthonormal, right-handed rotation and a [0 0 0 1] last row."""
     T = np.asarray(T, float)
@@ -240,3 +247,14 @@ def crop_pad(image: np.ndarray, K: np.ndarray, width: int, height: int) -> tuple
     K2[0, 2] -= off_x
     K2[1, 2] -= off_y
     return out, K2, {"offset_x": int(off_x), "offset_y": int(off_y), "source_width": int(w), "source_height": int(h)}
+
+
+def projected_cloud(sample, max_points: int = 50000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel coordinates, depths and point indices of a sample's cloud points visible under its GT pose
+    (a seeded subsample of at most `max_points`); for pictures of samples."""
+    cam = transform(sample.T_cam_from_cloud, sample.points.astype(np.float64))
+    visible = np.nonzero(visible_points(cam, sample.intrinsics, sample.width, sample.height, sample.depth_m))[0]
+    if len(visible) > max_points:
+        visible = np.sort(np.random.default_rng(seed).choice(visible, max_points, replace=False))
+    uv, z = project(cam[visible], sample.intrinsics)
+    return uv, z, visible

@@ -11,33 +11,23 @@ those raises `LeakError`. `prior` is the seeded, perturbed pose prior (4x4 T_cam
 Only a method that sets `uses_ground_truth = True` (the `oracle`) is handed the full `Sample`
 instead of a view; every result of such a method is marked privileged in the run's outputs.
 
-Methods are found by name: the built-ins below, then the entry-point group `i2pbench.methods`
-(`name = "package.module:Class"` in an outside package's metadata), then `register_method`.
+Methods are found by name through `METHODS` (`i2pbench.registry`): a `Method` subclass in a module of
+`methods/`, then the entry-point group `i2pbench.methods`, then `METHODS.register(cls)`.
 """
 
 from __future__ import annotations
 
-import importlib
-import importlib.metadata
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from . import predictions
+from .predictions import Prediction
 from .config import from_mapping
+from .registry import Registry
 from .sample import ImageDerived, Sample
-
-ENTRY_POINT_GROUP = "i2pbench.methods"
-
-BUILTIN_METHODS = {
-    "identity-prior": "i2pbench.methods.identity_prior:IdentityPrior",
-    "oracle": "i2pbench.methods.oracle:Oracle",
-    "predictions": "i2pbench.methods.predictions_file:PredictionsFile",
-    "render-match": "i2pbench.methods.render_match:RenderMatch",
-}
 
 # Sample fields a method must not see at prediction time, and why.
 HIDDEN_FIELDS = {
@@ -46,6 +36,12 @@ HIDDEN_FIELDS = {
     "overlap": "the image/cloud overlap (computed with the GT pose)",
     "source": "the raw files used, which include the raw pose files",
 }
+# Inputs a method sees only when it declares them in `Method.inputs`.
+OPTIONAL_INPUTS = {
+    "depth": "the image's own depth map: an image-to-point-cloud method gets an image and a cloud, so a method that reads depth is RGB-D and its rows say so",
+    "segments": "seg2d and seg3d are required: a run on data without them stops before any work",
+}
+VIEW_FIELDS = ("sample_id", "dataset", "scene", "sequence", "frame", "split", "image", "depth", "depth_scale", "intrinsics", "points", "colors", "seg2d", "seg3d")
 
 
 class LeakError(AttributeError):
@@ -56,31 +52,6 @@ class MissingPrediction(LookupError):
     """A method has no answer for this sample (recorded as status `missing`, a failed registration)."""
 
 
-class MethodError(RuntimeError):
-    """A method name cannot be resolved, or a method class is not a valid `Method`."""
-
-
-@dataclass
-class Prediction(predictions.Prediction):
-    """What a method returns for one sample: a predictions-file `Prediction` plus per-stage timings.
-
-    `pixels` (N,2 float32, u = column, v = row in stored-image pixels) and `points` (N,3 float32,
-    cloud frame) are the 2D-3D correspondences, `scores` (N,) their confidences; `T_cam_from_cloud` is
-    the method's own pose, or None to let the runner estimate it from the correspondences (`estimate_pose`).
-    `timings` maps stage names to seconds (reported as `time_<stage>_s`; the runner's own stages
-    `predict` and `pose` take precedence over stages of those names). `runtime_s`, when set, replaces
-    the runner's wall-clock measure of `predict` (e.g. a runtime recorded by outside code).
-    """
-
-    timings: dict[str, float] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        for stage, seconds in self.timings.items():
-            if not isinstance(seconds, (int, float)) or not np.isfinite(seconds) or seconds < 0:
-                raise ValueError(f"sample {self.sample_id}: timing '{stage}' is {seconds!r}, expected seconds >= 0")
-
-
 def _read_only(array: np.ndarray | None) -> np.ndarray | None:
     if array is None:
         return None
@@ -89,28 +60,31 @@ def _read_only(array: np.ndarray | None) -> np.ndarray | None:
     return view
 
 
+def view_fields(sample: Sample, inputs: frozenset[str] | set[str]) -> dict[str, Any]:
+    """What a method declaring `inputs` may see of a sample, as plain values (`VIEW_FIELDS`): the image's
+    depth only when it declares `depth`; never the GT pose, edges, overlap or raw files."""
+    fields = {name: getattr(sample, name) for name in VIEW_FIELDS}
+    if "depth" not in inputs:
+        fields["depth"] = None
+    return fields
+
+
 class SampleView(ImageDerived):
     """What a method may see of a test sample: read-only arrays, no ground truth.
 
     Attributes: sample_id, dataset, scene, sequence, frame, split, image (HxWx3 uint8), depth (HxW
-    uint16 or None), depth_scale, depth_m (float32 metres or None), intrinsics (3x3), points (Nx3
-    float32), colors (Nx3 uint8), seg2d (HxW uint16 or None), seg3d (N int32 or None), width, height.
-    Reading `T_cam_from_cloud`, `edges`, `overlap` or `source` raises LeakError.
+    uint16; None unless the method declares the `depth` input), depth_scale, depth_m (float32 metres or
+    None), intrinsics (3x3), points (Nx3 float32), colors (Nx3 uint8), seg2d (HxW uint16 or None), seg3d
+    (N int32 or None), width, height. Reading `T_cam_from_cloud`, `edges`, `overlap` or `source` raises
+    LeakError. Built from `view_fields` (values, never the sample itself).
     """
 
-    __slots__ = (
-        "sample_id", "dataset", "scene", "sequence", "frame", "split", "image", "depth", "depth_scale",
-        "intrinsics", "points", "colors", "seg2d", "seg3d",
-    )  # fmt: skip
+    __slots__ = VIEW_FIELDS
 
-    def __init__(self, sample: Sample):
-        # Copy the allowed fields only: the view keeps no reference to the sample itself.
-        set_ = object.__setattr__
-        set_(self, "sample_id", sample.sample_id)
-        for name in ("dataset", "scene", "sequence", "frame", "split", "depth_scale"):
-            set_(self, name, getattr(sample, name))
-        for name in ("image", "depth", "intrinsics", "points", "colors", "seg2d", "seg3d"):
-            set_(self, name, _read_only(getattr(sample, name)))
+    def __init__(self, fields: dict[str, Any]):
+        for name in VIEW_FIELDS:
+            value = fields[name]
+            object.__setattr__(self, name, _read_only(value) if isinstance(value, np.ndarray) else value)
 
     def __getattr__(self, name: str) -> Any:
         if name in HIDDEN_FIELDS:
@@ -122,6 +96,14 @@ class SampleView(ImageDerived):
 
     def __reduce__(self):
         raise TypeError("SampleView cannot be pickled")
+
+
+def synchronize(device: str) -> None:
+    """Wait for the device's queued work, so that wall-clock timings include it (a no-op on the CPU)."""
+    if device.startswith("cuda"):
+        import torch
+
+        torch.cuda.synchronize(device)
 
 
 @dataclass
@@ -146,9 +128,11 @@ class Method:
     Config: ClassVar[type] = NoConfig
     uses_ground_truth: ClassVar[bool] = False
     needs_training: ClassVar[bool] = False
+    inputs: ClassVar[frozenset[str]] = frozenset()  # optional inputs it reads: see OPTIONAL_INPUTS
 
-    def __init__(self, config: Any = None):
+    def __init__(self, config: Any = None, device: str = "cpu"):
         self.config = self.Config() if config is None else config
+        self.device = device
 
     def fit(self, train_samples: Iterable[Sample], config: FitConfig, workdir: Path) -> None:
         """Train on the cell's training samples (with GT) and save what `load` needs under `workdir`."""
@@ -166,51 +150,10 @@ class Method:
         raise NotImplementedError
 
 
-_registered: dict[str, type[Method]] = {}
-
-
-def register_method(cls: type[Method], name: str | None = None) -> type[Method]:
-    """Register a Method subclass under `name` (default `cls.name`) for this process; usable as a decorator."""
-    key = name or cls.name
-    if not key:
-        raise MethodError(f"{cls.__qualname__}: a method needs a name")
-    _registered[key] = _checked(cls, key)
-    return cls
-
-
-def _checked(cls: Any, name: str) -> type[Method]:
-    if not (isinstance(cls, type) and issubclass(cls, Method)):
-        raise MethodError(f"method '{name}' resolves to {cls!r}, which is not a subclass of i2pbench.method.Method")
-    return cls
-
-
-def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
-    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
-
-
-def available_methods() -> list[str]:
-    """Names of every method that can be resolved: built-in, entry points and registered."""
-    return sorted(set(BUILTIN_METHODS) | set(_entry_points()) | set(_registered))
-
-
-def method_class(name: str) -> type[Method]:
-    """The Method subclass registered under `name`; MethodError listing the known names otherwise."""
-    if name in _registered:
-        return _registered[name]
-    if name in BUILTIN_METHODS:
-        module, _, attr = BUILTIN_METHODS[name].partition(":")
-        return _checked(getattr(importlib.import_module(module), attr), name)
-    points = _entry_points()
-    if name in points:
-        try:
-            loaded = points[name].load()
-        except Exception as exc:  # an outside package failing to import: say which one
-            raise MethodError(f"method '{name}': entry point {points[name].value!r} failed to load ({exc})") from exc
-        return _checked(loaded, name)
-    raise MethodError(f"unknown method '{name}'; known: {', '.join(available_methods())}")
+METHODS: Registry[type[Method]] = Registry("method", Method, "i2pbench.methods", "i2pbench.methods")
 
 
 def create_method(name: str, config: Mapping[str, Any] | None = None) -> Method:
     """An instance of method `name` with its Config built strictly from `config`."""
-    cls = method_class(name)
+    cls = METHODS.get(name)
     return cls(from_mapping(cls.Config, config, f"config of method '{name}'"))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .geometry import lookup_depth, project, transform
+from .geometry import lookup_depth, pixel_index, project, transform
 from .sample import Sample
 
 
@@ -60,19 +60,21 @@ def inlier_mask_3d(
     T_gt: np.ndarray,
     radius_m: float,
     scale: float = 1.0,
+    depth_limit_m: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per correspondence: (has_depth, inlier). The pixel is lifted to 3D with the image's own depth at its
+    """Per correspondence: (lifted, inlier). The pixel is lifted to 3D with the image's own depth at its
     nearest pixel; the cloud point is moved into the camera by the GT pose; inlier when the two lie closer
-    than `radius_m`. Correspondences at pixels without depth have has_depth False and inlier False."""
+    than `radius_m`. A pixel outside the image, without depth, or with depth beyond `depth_limit_m` is not
+    lifted (lifted False) and is never an inlier."""
     pixels = np.asarray(pixels, np.float64).reshape(-1, 2)
     z = lookup_depth(depth_m, pixels)
-    has_depth = (z > 0) & np.isfinite(z)
+    lifted = (z > 0) & np.isfinite(z) & (z <= depth_limit_m)
     inlier = np.zeros(len(pixels), bool)
-    if has_depth.any():
-        lifted = unproject(pixels[has_depth], z[has_depth], K)
-        moved = transform(T_gt, np.asarray(points, np.float64).reshape(-1, 3)[has_depth]) * scale
-        inlier[has_depth] = np.linalg.norm(lifted - moved, axis=1) < radius_m
-    return has_depth, inlier
+    if lifted.any():
+        lifted_points = unproject(pixels[lifted], z[lifted], K)
+        moved = transform(T_gt, np.asarray(points, np.float64).reshape(-1, 3)[lifted]) * scale
+        inlier[lifted] = np.linalg.norm(lifted_points - moved, axis=1) < radius_m
+    return lifted, inlier
 
 
 def reprojection_errors(pixels: np.ndarray, points: np.ndarray, K: np.ndarray, T_gt: np.ndarray) -> np.ndarray:
@@ -84,19 +86,31 @@ def reprojection_errors(pixels: np.ndarray, points: np.ndarray, K: np.ndarray, T
     return np.where(np.isfinite(err), err, np.inf)
 
 
-def inlier_ratio_3d(pixels, points, depth_m, K, T_gt, radius_m: float, scale: float = 1.0) -> tuple[float, float]:
-    """(IR, no-depth share): IR over the correspondences whose pixel has depth (NaN when none has),
-    and the share of correspondences left out for lack of depth (NaN without correspondences)."""
-    if len(pixels) == 0:
-        return float("nan"), float("nan")
-    has_depth, inlier = inlier_mask_3d(pixels, points, depth_m, K, T_gt, radius_m, scale)
-    n_depth = int(has_depth.sum())
-    ir = float(inlier.sum() / n_depth) if n_depth else float("nan")
-    return ir, 1.0 - n_depth / len(pixels)
-
-
-def inlier_ratio_px(pixels, points, K, T_gt, radius_px: float) -> float:
-    """IR_px: share of correspondences whose GT reprojection error is below `radius_px` (NaN when none)."""
+def inlier_ratio_3d(pixels, points, depth_m, K, T_gt, radius_m: float, scale: float = 1.0, depth_limit_m: float = 6.0) -> float:
+    """IR as 2D3D-MATR computes it: inliers (`inlier_mask_3d`) over ALL correspondences, so a pixel outside
+    the image, without depth or beyond `depth_limit_m` counts as an outlier (NaN without correspondences)."""
     if len(pixels) == 0:
         return float("nan")
-    return float(np.mean(reprojection_errors(pixels, points, K, T_gt) < radius_px))
+    _, inlier = inlier_mask_3d(pixels, points, depth_m, K, T_gt, radius_m, scale, depth_limit_m)
+    return float(inlier.mean())
+
+
+def inlier_ratio_depth_only(pixels, points, depth_m, K, T_gt, radius_m: float, scale: float = 1.0) -> tuple[float, float]:
+    """(IR_depth, no-depth share): the inlier ratio over only the correspondences whose pixel lies in the
+    image with depth (NaN when none has), and the share left out (NaN without correspondences). Not
+    MATR's definition: leaving correspondences out lets a method raise it by putting pixels off the image."""
+    if len(pixels) == 0:
+        return float("nan"), float("nan")
+    lifted, inlier = inlier_mask_3d(pixels, points, depth_m, K, T_gt, radius_m, scale)
+    n_lifted = int(lifted.sum())
+    ir = float(inlier.sum() / n_lifted) if n_lifted else float("nan")
+    return ir, 1.0 - n_lifted / len(pixels)
+
+
+def inlier_ratio_px(pixels, points, K, T_gt, radius_px: float, width: int, height: int) -> float:
+    """IR_px: share of ALL correspondences whose pixel lies in the image and whose GT reprojection error is
+    below `radius_px` (NaN without correspondences)."""
+    if len(pixels) == 0:
+        return float("nan")
+    _, _, inside = pixel_index(np.asarray(pixels, np.float64).reshape(-1, 2), width, height)
+    return float(np.mean(inside & (reprojection_errors(pixels, points, K, T_gt) < radius_px)))

@@ -3,8 +3,12 @@
 Columns: `sample_id` string; `pixels` list<fixed_size_list<float32, 2>> (u, v in stored-image pixels);
 `points` list<fixed_size_list<float32, 3>> (cloud frame, stored units); optional `scores` list<float32>;
 optional `T_cam_from_cloud` fixed_size_list<float64, 16> (row-major; absent or null -> the pose is
-estimated from the correspondences); optional `runtime_s` float64. Schema metadata under the key
-`i2pbench` holds `format_version` and free-form producer information.
+estimated from the correspondences); optional `runtime_s` float64 (the method's seconds); optional
+`timings` string (JSON object: the method's own stages -> seconds); optional `status` string (`ok`, or
+why there is no answer: `method_error`, `missing`, `timeout`; absent = `ok`) and `message` string.
+The benchmark runner stores each job's raw output in this format (`i2pbench.runfiles`), so scoring can
+be redone without calling the method. Schema metadata under the key `i2pbench` holds `format_version`
+and free-form producer information.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +25,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from .errors import PredictionsError
 from .arrow_codec import fixed_list, nested_list, split_fixed, split_list
 from .format import METADATA_KEY
 
@@ -34,39 +39,83 @@ PREDICTIONS_SCHEMA = pa.schema(
         ("scores", pa.list_(pa.float32())),
         ("T_cam_from_cloud", pa.list_(pa.float64(), 16)),
         ("runtime_s", pa.float64()),
+        ("timings", pa.string()),
+        ("status", pa.string()),
+        ("message", pa.string()),
     ]
 )
+# Why a sample has no answer (a failed registration when scored).
+ANSWER_STATUSES = {
+    "ok": "the method answered",
+    "method_error": "the method raised on this sample",
+    "missing": "the method (or predictions file) has no answer for this sample",
+    "timeout": "the method took longer than the protocol's per-sample time limit",
+}
 REQUIRED_COLUMNS = ("sample_id", "pixels", "points")
-
-
-class PredictionsError(ValueError):
-    """A predictions file does not follow the format; the message names the file, column or sample."""
 
 
 @dataclass
 class Prediction:
-    """One method's answer for one sample: correspondences, optional scores, pose and runtime."""
+    """One method's answer for one sample.
+
+    `pixels` (N,2: u = column, v = row in stored-image pixels) and `points` (N,3, cloud frame) are the
+    2D-3D correspondences, `scores` (N,) their confidences; `T_cam_from_cloud` is the method's own pose,
+    or None to let the scorer estimate it from the correspondences. `runtime_s`, when set, replaces the
+    runner's wall-clock measure of the method; `timings` maps the method's own stages to seconds.
+    Shapes are checked, never reinterpreted: pixels must be (N, 2), points (N, 3) (an empty array of any
+    shape means no correspondences), scores (N,), the pose 4x4; values finite, times >= 0.
+    """
 
     sample_id: str
-    pixels: np.ndarray  # Nx2 float32 (u, v)
-    points: np.ndarray  # Nx3 float32, cloud frame
-    scores: np.ndarray | None = None  # N float32
-    T_cam_from_cloud: np.ndarray | None = None  # 4x4 float64
+    pixels: np.ndarray
+    points: np.ndarray
+    scores: np.ndarray | None = None
+    T_cam_from_cloud: np.ndarray | None = None
     runtime_s: float | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    status: str = "ok"
+    message: str = ""
 
     def __post_init__(self) -> None:
-        self.pixels = np.asarray(self.pixels, np.float32).reshape(-1, 2)
-        self.points = np.asarray(self.points, np.float32).reshape(-1, 3)
+        self.pixels = _shaped(self.pixels, 2, np.float32, self.sample_id, "pixels")
+        self.points = _shaped(self.points, 3, np.float32, self.sample_id, "points")
         if self.scores is not None:
-            self.scores = np.asarray(self.scores, np.float32).reshape(-1)
+            self.scores = np.asarray(self.scores, np.float32)
+            if self.scores.ndim != 1 and self.scores.size:
+                raise PredictionsError(f"sample {self.sample_id}: scores have shape {self.scores.shape}, expected (N,)")
+            self.scores = self.scores.reshape(-1)
         if self.T_cam_from_cloud is not None:
-            self.T_cam_from_cloud = np.asarray(self.T_cam_from_cloud, np.float64).reshape(4, 4)
+            self.T_cam_from_cloud = np.asarray(self.T_cam_from_cloud, np.float64)
+            if self.T_cam_from_cloud.shape not in ((4, 4), (16,)):
+                raise PredictionsError(f"sample {self.sample_id}: T_cam_from_cloud has shape {self.T_cam_from_cloud.shape}, expected (4, 4)")
+            self.T_cam_from_cloud = self.T_cam_from_cloud.reshape(4, 4)
+        if self.status not in ANSWER_STATUSES:
+            raise PredictionsError(f"sample {self.sample_id}: status {self.status!r} is not one of {sorted(ANSWER_STATUSES)}")
         check_prediction(self)
 
 
+def _shaped(values, width: int, dtype, sample_id: str, name: str) -> np.ndarray:
+    """`values` as an (N, width) array; an empty one of any shape is (0, width); any other shape is an error."""
+    array = np.asarray(values, dtype)
+    if array.size == 0:
+        return array.reshape(0, width)
+    if array.ndim != 2 or array.shape[1] != width:
+        raise PredictionsError(f"sample {sample_id}: {name} have shape {array.shape}, expected (N, {width})")
+    return array
+
+
+def _check_seconds(value: float | None, what: str) -> None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 0):
+        raise PredictionsError(f"{what} is {value!r}, expected seconds >= 0")
+
+
 def check_prediction(pred: Prediction, where: str = "") -> None:
-    """Raise PredictionsError naming the sample when lengths disagree or values are not finite."""
+    """Raise PredictionsError naming the sample when lengths disagree, values are not finite or a time is
+    negative or not a number."""
     where = f"{where}: " if where else ""
+    _check_seconds(pred.runtime_s, f"{where}sample {pred.sample_id}: runtime_s")
+    for stage, seconds in pred.timings.items():
+        _check_seconds(seconds, f"{where}sample {pred.sample_id}: timing '{stage}'")
     n = len(pred.pixels)
     if len(pred.points) != n:
         raise PredictionsError(f"{where}sample {pred.sample_id}: {n} pixels but {len(pred.points)} points")
@@ -79,7 +128,7 @@ def check_prediction(pred: Prediction, where: str = "") -> None:
 
 
 def predictions_table(predictions: Iterable[Prediction], metadata: dict[str, Any] | None = None) -> pa.Table:
-    """An Arrow table with PREDICTIONS_SCHEMA (all six columns; absent optionals are null)."""
+    """An Arrow table with PREDICTIONS_SCHEMA (every column; absent optionals are null)."""
     preds = list(predictions)
     columns = [
         pa.array([p.sample_id for p in preds], pa.string()),
@@ -88,6 +137,9 @@ def predictions_table(predictions: Iterable[Prediction], metadata: dict[str, Any
         nested_list([p.scores for p in preds], PREDICTIONS_SCHEMA.field("scores").type),
         _pose_column([p.T_cam_from_cloud for p in preds]),
         pa.array([p.runtime_s for p in preds], pa.float64()),
+        pa.array([json.dumps(p.timings, sort_keys=True) for p in preds], pa.string()),
+        pa.array([p.status for p in preds], pa.string()),
+        pa.array([p.message for p in preds], pa.string()),
     ]
     meta = {"format_version": PREDICTIONS_FORMAT_VERSION, **(metadata or {})}
     schema = PREDICTIONS_SCHEMA.with_metadata({METADATA_KEY: json.dumps(meta, sort_keys=True, default=str).encode()})
@@ -188,7 +240,7 @@ def read_predictions(path: str | os.PathLike) -> dict[str, Prediction]:
             poses = [None if T is None else np.asarray(T, np.float64).reshape(4, 4) for T in column.to_pylist()]
         else:
             poses = list(split_fixed(column, (4, 4)))
-    runtimes = table["runtime_s"].to_pylist() if "runtime_s" in table.schema.names else [None] * n
+    optional = {name: table[name].to_pylist() if name in table.schema.names else [None] * n for name in ("runtime_s", "timings", "status", "message")}
     out: dict[str, Prediction] = {}
     for k, sid in enumerate(ids):
         if sid in out:
@@ -196,7 +248,12 @@ def read_predictions(path: str | os.PathLike) -> dict[str, Prediction]:
         if pixels[k] is None or points[k] is None:
             raise PredictionsError(f"{path}: sample {sid}: null pixels or points (use empty lists for no correspondences)")
         try:
-            out[sid] = Prediction(sid, pixels[k], points[k], scores[k], poses[k], runtimes[k])
+            timings = json.loads(optional["timings"][k]) if optional["timings"][k] else {}
+            if not isinstance(timings, dict):
+                raise PredictionsError(f"sample {sid}: timings is not a JSON object")
+            out[sid] = Prediction(sid, pixels[k], points[k], scores[k], poses[k], optional["runtime_s"][k], timings, optional["status"][k] or "ok", optional["message"][k] or "")
+        except json.JSONDecodeError as exc:
+            raise PredictionsError(f"{path}: sample {sid}: timings is not JSON ({exc})") from None
         except PredictionsError as exc:
             raise PredictionsError(f"{path}: {exc}") from None
     return out

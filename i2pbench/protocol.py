@@ -12,18 +12,16 @@ Every key is checked: an unknown key or a bad value is an error naming the file 
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, from_mapping, load_toml, to_mapping
+from .config import from_mapping, load_toml, to_mapping
+from .errors import ConfigError, ProtocolError
 from .evaluate import EvalConfig
 from .format import SPLITS
-
-
-class ProtocolError(ConfigError):
-    """A protocol file is missing, malformed or inconsistent; the message names the file and key."""
 
 
 def _check_splits(splits: list[str], where: str) -> None:
@@ -141,14 +139,18 @@ class Prior:
 
 @dataclass(frozen=True)
 class SampleCaps:
-    """Caps on samples: per test scene (evenly spaced over sorted ids) and per training set (0 = no cap)."""
+    """Caps on samples: per test scene (evenly spaced over sorted ids) and per training set (0 = no cap),
+    and the time a method may take on one test sample before it counts as a `timeout` failure."""
 
     max_per_scene: int = 0
     max_train: int = 0
+    time_limit_s: float = 120.0
 
     def __post_init__(self) -> None:
         if self.max_per_scene < 0 or self.max_train < 0:
             raise ValueError("sample caps must be >= 0 (0 = no cap)")
+        if not self.time_limit_s > 0:
+            raise ValueError(f"time_limit_s must be positive, got {self.time_limit_s}")
 
 
 @dataclass(frozen=True)
@@ -163,6 +165,7 @@ class Protocol:
     prior: Prior = field(default_factory=Prior)
     samples: SampleCaps = field(default_factory=SampleCaps)
     methods: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-method config defaults
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)  # row label -> {method = NAME, config keys...}
     source: str = ""  # the file it was read from (set by the loader)
 
     def __post_init__(self) -> None:
@@ -175,6 +178,9 @@ class Protocol:
         for name, table in self.methods.items():
             if not isinstance(table, dict):
                 raise ValueError(f"[methods.{name}] must be a table of config keys")
+        for label, table in self.variants.items():
+            if not isinstance(table, dict) or not isinstance(table.get("method"), str):
+                raise ValueError(f"[variants.{label}] must be a table with a `method` name and its config keys")
 
     def with_options(self, prior: PriorNoise | None = None, sweep: list[tuple[float, float]] | None = None, max_per_scene: int | None = None) -> "Protocol":
         """A copy with the main prior, the sweep levels or the per-scene cap replaced (CLI overrides)."""
@@ -197,16 +203,23 @@ def shipped_protocols() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+def looks_like_path(text: str | Path) -> bool:
+    """Whether a protocol argument names a file (has a path separator or ends in `.toml`) rather than a
+    shipped protocol: names resolve before paths, so a folder called `demo` never hides `demo`."""
+    text = str(text)
+    return text.endswith(".toml") or "/" in text or (os.sep != "/" and os.sep in text)
+
+
 def protocol_path(name_or_path: str | Path) -> Path:
-    """The file of a shipped protocol name, or the given path when it is a file."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    """The file of a shipped protocol name, or of a path (see `looks_like_path`)."""
+    if looks_like_path(name_or_path):
+        path = Path(name_or_path)
         if not path.is_file():
             raise ProtocolError(f"{path}: no such protocol file")
         return path
     shipped = resources.files("i2pbench.protocols") / f"{name_or_path}.toml"
     if not shipped.is_file():
-        raise ProtocolError(f"unknown protocol '{name_or_path}': not a file, and not one of {', '.join(shipped_protocols())}")
+        raise ProtocolError(f"unknown protocol '{name_or_path}'; shipped: {', '.join(shipped_protocols())} (a file path needs a '/' or a .toml suffix)")
     return Path(str(shipped))
 
 

@@ -15,13 +15,10 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from . import imageio
+from .errors import FormatError, NotFoundError
 from .arrow_codec import split_fixed, split_list, split_struct_list
 from .format import FORMAT_VERSION, METADATA_KEY, SAMPLE_SCHEMA
 from .sample import EDGE_DTYPE, Sample
-
-
-class FormatError(ValueError):
-    """A part or a sample does not follow the I2P sample format; the message names the file and sample."""
 
 
 def _as_set(value: str | Iterable[str] | None) -> set[str] | None:
@@ -54,7 +51,7 @@ def find_parts(root: str | os.PathLike, datasets=None, scenes=None) -> list[Path
     if root.is_file():
         return [root]
     if not root.exists():
-        raise FileNotFoundError(f"{root}: no such data root")
+        raise NotFoundError(f"{root}: no such data root")
     datasets, scenes = _as_set(datasets), _as_set(scenes)
     parts = []
     for path in sorted(root.glob("*/*/part-*.parquet")):
@@ -218,7 +215,7 @@ class SampleReader:
         for part, group, sid in self.index():
             if sid == sample_id:
                 return self.read(part, group, sid)
-        raise KeyError(f"sample {sample_id} not found under {self.root}")
+        raise NotFoundError(f"sample {sample_id} not found under {self.root}")
 
 
 def read_samples(root: str | os.PathLike, **filters) -> list[Sample]:

@@ -8,6 +8,7 @@ the i2pbench version), so a rerun finds finished jobs and a changed setting neve
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
@@ -19,10 +20,12 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from . import __version__
-from .config import ConfigError, from_mapping, to_mapping
+from .config import from_mapping, tomllib, to_mapping
+from .errors import ConfigError, NotFoundError
 from .method import Method, create_method
 from .protocol import Cell, PriorNoise, Protocol, Selection
 from .reader import SampleReader, find_parts, part_metadata
+from .runfiles import RunFiles
 from .sample import Sample
 from .store import parameters_key, read_manifest
 
@@ -51,7 +54,7 @@ class DataIndex:
             for sid, split in zip(table["sample_id"].to_pylist(), table["split"].to_pylist()):
                 self.ids[key][split].append(sid)
         if not self.parts:
-            raise FileNotFoundError(f"{self.root}: no I2P parts (<dataset>/<scene>/part-*.parquet) found")
+            raise NotFoundError(f"{self.root}: no I2P parts (<dataset>/<scene>/part-*.parquet) found")
 
     def scenes(self, dataset: str, splits: Sequence[str]) -> list[str]:
         """Scenes of a dataset that hold samples of any of the splits, sorted."""
@@ -70,16 +73,42 @@ class DataIndex:
         stats = [(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in self.parts[(dataset, scene)]]
         return parameters_key(stats)
 
+    def has_segments(self, dataset: str, scene: str) -> bool:
+        """Whether every sample of a scene has seg2d and seg3d (from the parts' column statistics, no data read)."""
+        for part in self.parts[(dataset, scene)]:
+            meta = pq.ParquetFile(part).metadata
+            names = [meta.schema.column(k).path for k in range(meta.num_columns)]
+            for g in range(meta.num_row_groups):
+                group = meta.row_group(g)
+                for k, name in enumerate(names):
+                    if name.split(".")[0] in ("seg2d", "seg3d"):
+                        stats = group.column(k).statistics
+                        if stats is None or stats.null_count > 0:
+                            return False
+        return True
+
     def pairing(self, dataset: str) -> str | None:
         """The `pairing` parameter the dataset was prepared with (None when its manifest does not say)."""
         manifest = read_manifest(self.root / dataset) or {}
         return (manifest.get("parameters") or {}).get("pairing")
 
 
+INFERENCE_ONLY = "inference_only"  # dataclass field metadata key: the field does not change a trained model
+
+
+def training_config(cls: type, config: Mapping[str, Any]) -> dict[str, Any]:
+    """The values of a method config that decide its trained model: every field except those declared
+    `dataclasses.field(..., metadata={"inference_only": True})`."""
+    inference = {f.name for f in dataclasses.fields(cls) if f.metadata.get(INFERENCE_ONLY)}
+    return {k: v for k, v in config.items() if k not in inference}
+
+
 @dataclass(frozen=True)
 class MethodSpec:
-    """A resolved method: its class (pickled by reference), config values and fingerprint."""
+    """A resolved method row: its label (the row name in results and tables), the registered method it
+    runs, its class (pickled by reference), config values and fingerprint."""
 
+    label: str
     name: str
     cls: type[Method]
     config: dict[str, Any]
@@ -93,35 +122,81 @@ class MethodSpec:
     def needs_training(self) -> bool:
         return bool(self.cls.needs_training)
 
-    def instantiate(self) -> Method:
+    def instantiate(self, device: str = "cpu") -> Method:
         """A fresh instance of the method with this config (in whichever process runs the job)."""
-        return self.cls(from_mapping(self.cls.Config, self.config, f"config of method '{self.name}'"))
+        return self.cls(from_mapping(self.cls.Config, self.config, f"config of method '{self.label}'"), device=device)
 
     def describe(self) -> dict[str, Any]:
         return {
+            "name": self.name,
             "class": f"{self.cls.__module__}:{self.cls.__qualname__}",
             "config": self.config,
             "fingerprint": self.fingerprint,
             "uses_ground_truth": self.uses_ground_truth,
             "needs_training": self.needs_training,
+            "inputs": sorted(self.cls.inputs),
         }
 
+    def training_key(self) -> dict[str, Any]:
+        """What decides this row's trained model: the class, the training fields of the config, the fingerprint."""
+        return {"class": f"{self.cls.__module__}:{self.cls.__qualname__}", "config": training_config(self.cls.Config, self.config), "fingerprint": self.fingerprint}
 
-def resolve_methods(names: Sequence[str], protocol: Protocol, overrides: Mapping[str, Mapping[str, Any]]) -> list[MethodSpec]:
-    """Methods by name with their configs: protocol `[methods.NAME]` defaults, then CLI overrides."""
-    if not names:
+
+def parse_method_rows(text: str) -> list[tuple[str, str | None, dict[str, Any]]]:
+    """`--methods` text as (label, method name or None, config) rows: `name`, or `label=name{key = value, ...}`
+    (the braces hold a TOML inline table; commas inside braces do not split rows)."""
+    rows, depth, start = [], 0, 0
+    for k, char in enumerate(text + ","):
+        depth += {"{": 1, "}": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            item = text[start:k].strip()
+            start = k + 1
+            if item:
+                rows.append(_method_row(item))
+    if depth:
+        raise ConfigError(f"--methods {text!r}: unbalanced braces")
+    return rows
+
+
+def _method_row(item: str) -> tuple[str, str | None, dict[str, Any]]:
+    label, eq, rest = item.partition("=")
+    if not eq:
+        return item, None, {}
+    name, brace, table = rest.strip().partition("{")
+    config = {}
+    if brace:
+        try:
+            config = tomllib.loads(f"v = {{{table.strip()}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"--methods {item!r}: the braces must hold a TOML inline table ({exc})") from None
+    if not label.strip() or not name.strip():
+        raise ConfigError(f"--methods {item!r}: expected LABEL=METHOD or LABEL=METHOD{{key = value}}")
+    return label.strip(), name.strip(), config
+
+
+def resolve_methods(rows: Sequence[str | tuple[str, str | None, dict[str, Any]]], protocol: Protocol, overrides: Mapping[str, Mapping[str, Any]]) -> list[MethodSpec]:
+    """Method rows with their configs. A row is a method name, a label of the protocol's `[variants]`, or
+    (label, method, config) from `parse_method_rows`; its config is the protocol's `[methods.NAME]`
+    defaults, then the variant's values, then the CLI overrides of that label (`--set LABEL.KEY=VALUE`)."""
+    if not rows:
         raise ConfigError("no methods given")
-    twice = sorted({n for n in names if list(names).count(n) > 1})
+    parsed = [(row, None, {}) if isinstance(row, str) else row for row in rows]
+    labels = [label for label, _, _ in parsed]
+    twice = sorted({n for n in labels if labels.count(n) > 1})
     if twice:
-        raise ConfigError(f"method(s) listed twice: {twice}")
-    stray = sorted(set(overrides) - set(names))
+        raise ConfigError(f"method row(s) listed twice: {twice}")
+    stray = sorted(set(overrides) - set(labels))
     if stray:
-        raise ConfigError(f"config overrides for method(s) not being run: {stray}")
+        raise ConfigError(f"config overrides for method row(s) not being run: {stray}")
     specs = []
-    for name in names:
-        values = {**protocol.methods.get(name, {}), **overrides.get(name, {})}
+    for label, name, config in parsed:
+        if name is None and label in protocol.variants:
+            variant = dict(protocol.variants[label])
+            name, config = variant.pop("method"), variant
+        name = name or label
+        values = {**protocol.methods.get(name, {}), **config, **overrides.get(label, {})}
         method = create_method(name, values)
-        specs.append(MethodSpec(name, type(method), to_mapping(method.config), method.fingerprint()))
+        specs.append(MethodSpec(label, name, type(method), to_mapping(method.config), method.fingerprint()))
     return specs
 
 
@@ -141,7 +216,7 @@ class TestScene:
 
 @dataclass(frozen=True)
 class FitJob:
-    """Training one method on one cell's training set (shared by cells with the same set)."""
+    """Training one method on one cell's training set; rows whose training key is equal share it."""
 
     key: str
     method: MethodSpec
@@ -152,11 +227,14 @@ class FitJob:
     model_dir: str
     seed: int
     device: str
+    isolated: bool = True
+    preload: tuple[str, ...] = ()  # modules the isolation zygote imports once
+    hidden_paths: tuple[str, ...] = ()  # paths an isolated method must not find in its environment
 
 
 @dataclass(frozen=True)
 class Job:
-    """Predicting and scoring one method on one test scene of one cell at one prior level."""
+    """Predicting one method row on one test scene of one cell at one prior level (scoring is apart)."""
 
     key: str
     method: MethodSpec
@@ -165,12 +243,22 @@ class Job:
     prior: PriorNoise
     prior_seed: int
     main: bool  # the protocol's main prior level (the tables) rather than a sweep level
-    evaluation: dict[str, Any]
     data: str
     model_dir: str | None
     job_dir: str
-    correspondences_dir: str | None = None  # save the correspondences of the first samples here
-    save_correspondences: int = 0
+    device: str = "cpu"
+    time_limit_s: float = 120.0
+    isolated: bool = True
+    preload: tuple[str, ...] = ()
+    hidden_paths: tuple[str, ...] = ()
+
+    def record(self) -> dict[str, Any]:
+        """job.json: what scoring and reports need to know of the job (everything but the method object)."""
+        return {
+            "key": self.key, "label": self.method.label, "method": self.method.describe(), "privileged": self.method.uses_ground_truth,
+            "cell": self.cell, "test": to_mapping(self.test), "prior": to_mapping(self.prior), "prior_seed": self.prior_seed,
+            "main": self.main, "device": self.device, "isolated": self.isolated and not self.method.uses_ground_truth, "model": self.model_dir and Path(self.model_dir).name,
+        }  # fmt: skip
 
 
 @dataclass
@@ -214,20 +302,23 @@ def training_selection(train: Sequence[Selection], index: DataIndex, cap: int) -
     return tuple((d, s, tuple(i for i in ids if i in chosen)) for d, s, ids in per_scene if chosen.intersection(ids))
 
 
-def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], index: DataIndex, run_dir: Path, device: str = "cpu", save_correspondences: int = 0) -> Plan:
-    """Expand the protocol over the data into fit and prediction jobs, each keyed by its config hash.
-
-    With `save_correspondences` = K, the main-prior job of the first cell that tests a scene saves the
-    correspondences of the scene's first K samples under RUN/correspondences/<method>/ (for pictures)."""
-    evaluation = protocol.evaluation.to_dict()
+def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], index: DataIndex, files: RunFiles, models: Path, device: str = "cpu", isolated: bool = True) -> Plan:
+    """Expand the protocol over the data into fit and prediction jobs, each keyed by a hash of what
+    decides its output. A fit job's key holds the method's training key (inference-only config fields
+    left out), the training samples and their data hashes, the seed and the version; its model lives in
+    `models/<method>/<key>/`. A prediction job's key holds the method row's whole description, its
+    model's key, the test samples and their data hashes, the prior level and seed, isolation and the
+    version: never the evaluation settings, so a changed threshold re-scores without predicting."""
     tests, missing = {}, []
     for cell in protocol.cells:
         tests[cell.name], lost = expand_tests(cell, index, protocol.samples.max_per_scene)
         missing += lost
+    preload = tuple(sorted({m.cls.__module__ for m in methods}))
+    hidden = tuple(str(p) for p in (index.root, files.root, models))
+    isolation = {"isolated": isolated, "preload": preload, "hidden_paths": hidden}
     fit_jobs: dict[str, FitJob] = {}
     jobs = []
     for method in methods:
-        pictured: set[str] = set()
         for cell in protocol.cells:
             model_dir = None
             if method.needs_training:
@@ -235,26 +326,21 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], index: DataInde
                 if not selections:
                     raise ConfigError(f"cell '{cell.name}': no training samples in {index.root} for {[to_mapping(s) for s in cell.train]}")
                 fit_key = parameters_key(
-                    {"method": method.describe(), "selections": selections, "data": [index.fingerprint(d, s) for d, s, _ in selections], "seed": protocol.prior.seed, "version": __version__}
+                    {"method": method.training_key(), "selections": selections, "data": [index.fingerprint(d, s) for d, s, _ in selections], "seed": protocol.prior.seed, "version": __version__}
                 )
-                model_dir = str(run_dir / "models" / method.name / fit_key)
-                fit_jobs.setdefault(fit_key, FitJob(fit_key, method, protocol.name, cell.name, str(index.root), selections, model_dir, protocol.prior.seed, device))
+                model_dir = str(models / method.name / fit_key)
+                fit_jobs.setdefault(fit_key, FitJob(fit_key, method, protocol.name, cell.name, str(index.root), selections, model_dir, protocol.prior.seed, device, **isolation))
             for test in tests[cell.name]:
                 for level in protocol.prior.levels:
-                    save = save_correspondences if level == protocol.prior.main and test.key not in pictured else 0
-                    if save:
-                        pictured.add(test.key)
                     spec = {
-                        "method": method.describe(), "model": model_dir and Path(model_dir).name, "cell": cell.name,
-                        "label": test.label, "dataset": test.dataset, "scene": test.scene, "sample_ids": test.sample_ids,
-                        "data": index.fingerprint(test.dataset, test.scene), "evaluation": evaluation,
-                        "prior": to_mapping(level), "prior_seed": protocol.prior.seed, "version": __version__,
-                        "save_correspondences": save,
+                        "method": method.describe(), "label": method.label, "model": model_dir and Path(model_dir).name, "cell": cell.name,
+                        "test_label": test.label, "dataset": test.dataset, "scene": test.scene, "sample_ids": test.sample_ids,
+                        "data": index.fingerprint(test.dataset, test.scene), "prior": to_mapping(level), "prior_seed": protocol.prior.seed,
+                        "isolated": isolated, "version": __version__,
                     }  # fmt: skip
                     key = parameters_key(spec)
                     main = level == protocol.prior.main
-                    pictures = str(run_dir / "correspondences" / method.name) if save else None
-                    jobs.append(Job(key, method, cell.name, test, level, protocol.prior.seed, main, evaluation, str(index.root), model_dir, str(run_dir / "jobs" / key), pictures, save))
+                    jobs.append(Job(key, method, cell.name, test, level, protocol.prior.seed, main, str(index.root), model_dir, str(files.job(key)), device, protocol.samples.time_limit_s, **isolation))
     return Plan(list(fit_jobs.values()), jobs, tests, missing)
 
 

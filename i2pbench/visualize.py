@@ -4,21 +4,10 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
 
-from .geometry import project, transform, visible_points
+from .geometry import projected_cloud
 from .sample import Sample
-
-
-def projected_cloud(sample: Sample, max_points: int = 50000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixel coordinates, depths and point indices of the visible cloud points under the GT pose
-    (a seeded subsample of at most `max_points`)."""
-    cam = transform(sample.T_cam_from_cloud, sample.points.astype(np.float64))
-    visible = np.nonzero(visible_points(cam, sample.intrinsics, sample.width, sample.height, sample.depth_m))[0]
-    if len(visible) > max_points:
-        visible = np.sort(np.random.default_rng(seed).choice(visible, max_points, replace=False))
-    uv, z = project(cam[visible], sample.intrinsics)
-    return uv, z, visible
+from .segment.visualize import draw_graph
 
 
 def render_sample(sample: Sample, out: str | os.PathLike, max_points: int = 50000) -> None:
@@ -40,8 +29,6 @@ def render_sample(sample: Sample, out: str | os.PathLike, max_points: int = 5000
     fig.colorbar(scatter, ax=axes[1], fraction=0.035, label="depth (m)")
     axes[1].set_title(f"cloud by GT pose: {len(uv)} visible points, overlap {sample.overlap:.2f}", fontsize=9)
     if panels == 3:
-        from .segment.visualize import draw_graph
-
         draw_graph(axes[2], sample, max_points=max_points)
     for ax in axes:
         ax.set_xlim(-0.5, sample.width - 0.5)

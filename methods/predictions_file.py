@@ -30,8 +30,8 @@ class PredictionsFile(Method):
     name = "predictions"
     Config = PredictionsFileConfig
 
-    def __init__(self, config: PredictionsFileConfig):
-        super().__init__(config)
+    def __init__(self, config: PredictionsFileConfig, device: str = "cpu"):
+        super().__init__(config, device)
         self._predictions = read_predictions(config.path)
 
     def fingerprint(self) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from i2pbench.errors import ConfigError
 from i2pbench.geometry import nearest_point_per_pixel, pixel_index, seed_for, transform
 from i2pbench.method import Method, Prediction, SampleView
 from i2pbench.pose import estimate_pose
@@ -112,7 +113,7 @@ def resolve_features(kind: str) -> str:
     """The detector `kind` names ('auto' = SIFT when this OpenCV build has it, else ORB)."""
     has_sift = hasattr(cv2, "SIFT_create")
     if kind == "sift" and not has_sift:
-        raise RuntimeError(f"OpenCV {cv2.__version__} has no SIFT; use features = 'orb' or 'auto'")
+        raise ConfigError(f"OpenCV {cv2.__version__} has no SIFT; use features = 'orb' or 'auto'")
     return kind if kind != "auto" else ("sift" if has_sift else "orb")
 
 
@@ -164,8 +165,8 @@ class RenderMatch(Method):
     name = "render-match"
     Config = RenderMatchConfig
 
-    def __init__(self, config: RenderMatchConfig | None = None):
-        super().__init__(config)
+    def __init__(self, config: RenderMatchConfig | None = None, device: str = "cpu"):
+        super().__init__(config, device)
         self.features = resolve_features(self.config.features)
 
     def fingerprint(self) -> dict[str, Any]:

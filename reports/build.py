@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from i2pbench.errors import ConfigError
+
 from .figures import all_figures
 from .latex import render_latex
 from .markdown import render_markdown
@@ -28,7 +30,7 @@ def parse_formats(text: str) -> tuple[str, ...]:
     formats = tuple(f.strip().lower() for f in text.split(",") if f.strip())
     unknown = [f for f in formats if f not in FORMATS]
     if unknown or not formats:
-        raise ValueError(f"unknown report format(s) {unknown or [text]}; choose from {', '.join(FORMATS)}")
+        raise ConfigError(f"unknown report format(s) {unknown or [text]}; choose from {', '.join(FORMATS)}")
     return formats
 
 

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .run_data import PRIOR_COLUMNS, RunData, load_correspondences, stored_correspondence_samples
+from i2pbench.errors import RunFormatError
+
+from .run_data import PRIOR_COLUMNS, RunData, load_correspondences, pictured_samples
 
 
 MARKERS = "osD^v<>p"
@@ -104,7 +106,7 @@ def projected_cloud_panel(sample, max_points: int = 200000, fill_px: float = 2.0
     from scipy.ndimage import distance_transform_edt
 
     from i2pbench.geometry import pixel_index
-    from i2pbench.visualize import projected_cloud
+    from i2pbench.geometry import projected_cloud
 
     uv, _, index = projected_cloud(sample, max_points)
     col, row, inside = pixel_index(uv, sample.width, sample.height)
@@ -144,9 +146,9 @@ def correspondence_figure(run: RunData, method: str, sample_id: str, out: Path, 
 
     corr = load_correspondences(run, method, sample_id)
     if corr is None:
-        raise FileNotFoundError(f"{run.root}/correspondences/{method}: no correspondences stored for {sample_id}")
+        raise RunFormatError(f"{run.root}: no predictions stored for {method} on {sample_id}")
     if run.data_root is None:
-        raise FileNotFoundError(f"{run.root}/config.json: no data root recorded, cannot load {sample_id}")
+        raise RunFormatError(f"{run.root}/config.json: no data root recorded, cannot load {sample_id}")
     where = run.results.loc[run.results["sample_id"] == sample_id, ["dataset", "scene"]].iloc[0]
     sample = SampleReader(run.data_root, datasets=[where["dataset"]], scenes=[where["scene"]], sample_ids=[sample_id]).get(sample_id)
     pixels, points = corr["pixels"].reshape(-1, 2), corr["points"].reshape(-1, 3)
@@ -179,7 +181,7 @@ def correspondence_figure(run: RunData, method: str, sample_id: str, out: Path, 
 def all_figures(run: RunData, out: Path) -> list[Path]:
     """Every figure the run supports: the two RR curves, and a correspondence picture per stored sample."""
     paths = [rr_vs_threshold(run, out), rr_vs_prior_noise(run, out)]
-    for method, sample_id in stored_correspondence_samples(run):
+    for method, sample_id in pictured_samples(run):
         paths.append(correspondence_figure(run, method, sample_id, out))
     return paths
 

@@ -8,8 +8,7 @@ Read:
 - `RUN/summary.json`: `definitions`, `protocol` (cells, evaluation settings, expanded `tests` per cell),
   `methods` (order, `uses_ground_truth`, cell labels), `leaking`, `leak_reasons`, `warnings`;
 - `RUN/config.json`: `data` (the data root, for correspondence pictures) and `versions`;
-- `RUN/correspondences/<method>/<sample id, '/' -> '__'>.npz` (`pixels` Nx2, `points` Nx3, `cell`): the
-  correspondences of the first samples of each test scene (`run --save-correspondences K`).
+- `RUN/jobs/<key>/predictions.parquet`: each job's stored answers (the correspondences of the pictures).
 """
 
 from __future__ import annotations
@@ -23,18 +22,17 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from i2pbench.errors import RunFormatError
+from i2pbench.predictions import read_predictions
+from i2pbench.runfiles import RunFiles
 from i2pbench.evaluate import RESULT_COLUMNS
 
-RUN_COLUMNS = ("method", "cell", "test", "prior_rotation_deg", "prior_translation_m", "prior_level", "privileged")
+RUN_COLUMNS = ("method", "cell", "test", "prior_rotation_deg", "prior_translation_m", "prior_level", "privileged", "isolated", "inputs", "job")
 REQUIRED_COLUMNS = (*RESULT_COLUMNS, *RUN_COLUMNS)
 STAGE_COLUMN = re.compile(r"^time_(?P<stage>.+)_s$")
 PRIOR_COLUMNS = ("prior_rotation_deg", "prior_translation_m")
 # Rows where the method gave no answer (it raised, or had none): left out of runtime means, as the runner does.
 UNANSWERED = ("method_error", "missing")
-
-
-class RunFormatError(ValueError):
-    """A RUN directory lacks a file, key or column the report needs; the message names it."""
 
 
 @dataclass
@@ -134,15 +132,16 @@ def _leak_warnings(summary: dict[str, Any]) -> list[str]:
 def load_run(root: str | Path) -> RunData:
     """Read a RUN directory; raises RunFormatError naming a missing file or column."""
     root = Path(root)
-    path = root / "results.parquet"
+    files = RunFiles(root)
+    path = files.results
     if not path.is_file():
         raise RunFormatError(f"{path}: no results (run `i2pbench run ... --out {root}` first)")
     results = pd.read_parquet(path)
     missing = [c for c in REQUIRED_COLUMNS if c not in results.columns]
     if missing:
         raise RunFormatError(f"{path}: missing columns {missing}")
-    summary = _read_json(root / "summary.json")
-    config = _read_json(root / "config.json")
+    summary = _read_json(files.summary)
+    config = _read_json(files.config)
     listed = [m for m in summary.get("methods", {}) if m in set(results["method"])]
     methods = listed + [m for m in pd.unique(results["method"]) if m not in listed]
     oracles = set(results.loc[results["privileged"].astype(bool), "method"])
@@ -151,25 +150,28 @@ def load_run(root: str | Path) -> RunData:
 
 
 def load_correspondences(run: RunData, method: str, sample_id: str) -> dict[str, np.ndarray] | None:
-    """The correspondences the run kept for one method on one sample (`pixels`, `points`, `scores`,
-    `cell`), or None when it kept none (see `i2pbench.runner.correspondence_file`)."""
-    from i2pbench.runner import correspondence_file
-
-    path = correspondence_file(run.root / "correspondences" / method, sample_id)
+    """The correspondences a method row answered for one sample at the main prior (`pixels`, `points`,
+    `scores`, `cell`), read from its job's stored predictions; None when it gave none."""
+    rows = run.main[(run.main["method"] == method) & (run.main["sample_id"] == sample_id)]
+    if rows.empty:
+        return None
+    row = rows.iloc[0]
+    path = RunFiles(run.root).predictions(row["job"])
     if not path.is_file():
         return None
-    with np.load(path) as npz:
-        return {k: npz[k] for k in npz.files}
+    prediction = read_predictions(path).get(sample_id)
+    if prediction is None or prediction.status != "ok" or not len(prediction.pixels):
+        return None
+    scores = np.ones(len(prediction.pixels), np.float32) if prediction.scores is None else prediction.scores
+    return {"pixels": prediction.pixels, "points": prediction.points, "scores": scores, "cell": np.array(row["cell"])}
 
 
-def stored_correspondence_samples(run: RunData) -> list[tuple[str, str]]:
-    """(method, sample_id) of every correspondence file the run kept, in results order."""
-    from i2pbench.runner import correspondence_file
-
+def pictured_samples(run: RunData, per_scene: int = 2) -> list[tuple[str, str]]:
+    """(method, sample_id) of the first `per_scene` samples of each test scene at the main prior that
+    a method answered with correspondences."""
     out = []
     for method in run.methods:
-        folder = run.root / "correspondences" / method
-        if folder.is_dir():
-            ids = pd.unique(run.main.loc[run.main["method"] == method, "sample_id"])
-            out += [(method, sid) for sid in ids if correspondence_file(folder, sid).is_file()]
+        rows = run.main[(run.main["method"] == method) & (run.main["n_corr"] > 0)]
+        for _, group in rows.groupby(["cell", "dataset", "scene"], sort=False):
+            out += [(method, sid) for sid in sorted(pd.unique(group["sample_id"]))[:per_scene]]
     return out

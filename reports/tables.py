@@ -3,7 +3,7 @@
 A `Table` is a list of `Block`s (the paper stacks an IR block and an RR block per training scene); each
 block has a corner label, columns (each with the metric that decides its "best" direction) and one row
 per method. Averages follow 2D3D-MATR: per scene first, then the mean over scenes (the AVG column is the
-mean of the scene columns); both come from `i2pbench.evaluate.summarize`, the aggregation `evaluate`
+mean of the scene columns); both come from the RUN's summary.json (`i2pbench.summary`), the aggregation `evaluate`
 and `run` use. Renderers (LaTeX, Markdown, CSV) only format what is here.
 """
 
@@ -156,14 +156,11 @@ def _dataset_labels(dataset: str, scenes: list[str]) -> dict[str, str]:
 
 
 class SceneStats:
-    """Per (method, cell) the evaluate summary of its results (`i2pbench.evaluate.summarize`): scene
+    """Per (method row, cell) the blocks of the RUN's summary.json (built by `i2pbench.summary`): scene
     blocks are means over samples (RRE/RTE over registered pairs), dataset blocks means over scenes."""
 
     def __init__(self, run: RunData):
-        from i2pbench.evaluate import EvalConfig, summarize
-
-        config = EvalConfig(bootstrap_samples=0)  # the tables show means; intervals are in summary.json
-        self.blocks = {key: summarize(frame, config) for key, frame in run.main.groupby(["method", "cell"], sort=False)}
+        self.blocks = {(method, cell): block for method, entry in run.summary.get("methods", {}).items() for cell, block in entry["cells"].items() if block.get("overall")}
 
     def has(self, method: str, cell: str, dataset: str | None = None) -> bool:
         """Whether the method was scored in the cell (on the dataset)."""

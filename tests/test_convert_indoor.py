@@ -3,7 +3,6 @@ native-layout fixtures (tests/indoor_fixtures.py), on `i2pbench synth` output, a
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -15,7 +14,9 @@ from scipy.spatial.transform import Rotation
 
 import indoor_fixtures as fx
 from i2pbench.config import ConfigError
-from i2pbench.convert import ConversionError, Converter, FrameRef, PrepareConfig, get_converter
+from i2pbench.convert import CONVERTERS, ConversionError, Converter, FrameRef, PrepareConfig
+from i2pbench.errors import PluginError
+from i2pbench.executor import ExecutorConfig
 from i2pbench.convert.pipeline import TaskRunner, prepare
 from i2pbench.convert.registration import register_depth, register_depth_by_points
 from i2pbench.frames import RGBDFrame
@@ -72,7 +73,7 @@ def raw7(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def out7(raw7, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("out7")
-    prepare(get_converter("7scenes")(raw7), out, PrepareConfig(**FAST), progress=False)
+    prepare(CONVERTERS.get("7scenes")(raw7), out, PrepareConfig(**FAST), progress=False)
     return out
 
 
@@ -142,11 +143,11 @@ def test_config_and_options_reject_unknown_keys(raw7):
     with pytest.raises(ConfigError, match="pairing"):
         PrepareConfig.from_dict({"pairing": "triple"})
     with pytest.raises(ConfigError, match="cloud"):
-        get_converter("rgbdv2")(raw7, {"cloud": "mesh"})
+        CONVERTERS.get("rgbdv2")(raw7, {"cloud": "mesh"})
     with pytest.raises(ConfigError, match="colour"):
-        get_converter("7scenes")(raw7, {"colour": "x"})
-    with pytest.raises(ConversionError, match="available: .*7scenes"):
-        get_converter("sevenscenes")
+        CONVERTERS.get("7scenes")(raw7, {"colour": "x"})
+    with pytest.raises(PluginError, match="unknown dataset 'sevenscenes'; known: .*7scenes"):
+        CONVERTERS.get("sevenscenes")
 
 
 # --- 7-Scenes ----------------------------------------------------------------------------------------
@@ -174,7 +175,7 @@ def test_sevenscenes_samples_splits_and_gt(raw7, out7):
 
 
 def test_single_pairing_is_identity_and_resumes(raw7, tmp_path):
-    conv = get_converter("7scenes")(raw7)
+    conv = CONVERTERS.get("7scenes")(raw7)
     summary = prepare(conv, tmp_path, PrepareConfig(pairing="single", stride=2), progress=False)
     samples = read_samples(tmp_path)
     assert sorted(s.frame for s in samples) == [0, 0, 2, 2] and summary.n_samples == 4
@@ -191,7 +192,7 @@ def test_single_pairing_is_identity_and_resumes(raw7, tmp_path):
 
 
 def test_max_points_cap_is_seeded(raw7, tmp_path):
-    conv = get_converter("7scenes")(raw7)
+    conv = CONVERTERS.get("7scenes")(raw7)
     a = prepare(conv, tmp_path / "a", PrepareConfig(pairing="single", stride=4, max_points=5000), scenes=["room"], progress=False)
     b = prepare(conv, tmp_path / "b", PrepareConfig(pairing="single", stride=4, max_points=5000), progress=False)
     sa, sb = read_samples(tmp_path / "a"), read_samples(tmp_path / "b")
@@ -204,7 +205,7 @@ def test_max_points_cap_is_seeded(raw7, tmp_path):
 
 
 def test_two_workers_write_the_same_samples(raw7, out7, tmp_path):
-    prepare(get_converter("7scenes")(raw7), tmp_path, PrepareConfig(workers=2, **FAST), progress=False)
+    prepare(CONVERTERS.get("7scenes")(raw7), tmp_path, PrepareConfig(**FAST), progress=False, executor=ExecutorConfig("process", 2))
     one, two = read_samples(out7), read_samples(tmp_path)
     assert [s.sample_id for s in one] == [s.sample_id for s in two]
     for x, y in zip(one, two):
@@ -238,7 +239,7 @@ def damaged_copy(raw7: Path, dest: Path) -> dict[str, str]:
 def test_bad_frames_are_skipped_logged_and_counted(raw7, tmp_path, caplog):
     raw = tmp_path / "raw"
     expected = damaged_copy(raw7, raw)
-    summary = prepare(get_converter("7scenes")(raw), tmp_path / "out", PrepareConfig(**FAST), progress=False)
+    summary = prepare(CONVERTERS.get("7scenes")(raw), tmp_path / "out", PrepareConfig(**FAST), progress=False)
     manifest = read_manifest(tmp_path / "out" / "7scenes")
     got = {f"{'' if scene == 'room' else scene + ':'}{e['frame']}": e["reason"] for scene, entry in manifest["scenes"].items() for e in entry["skipped_frames"]}
     assert got == expected
@@ -256,7 +257,7 @@ def test_strict_stops_and_writes_nothing_for_the_scene(raw7, tmp_path):
     raw = tmp_path / "raw"
     damaged_copy(raw7, raw)
     with pytest.raises(ConversionError, match=r"--strict: room/seq-01 frame 1 \(.*frame-000001.pose.txt\): missing_pose"):
-        prepare(get_converter("7scenes")(raw), tmp_path / "out", PrepareConfig(strict=True, **FAST), progress=False)
+        prepare(CONVERTERS.get("7scenes")(raw), tmp_path / "out", PrepareConfig(strict=True, **FAST), progress=False)
     assert not list((tmp_path / "out" / "7scenes").rglob("*.parquet*"))
     manifest = read_manifest(tmp_path / "out" / "7scenes")
     assert manifest is None or "room" not in manifest["scenes"]
@@ -268,7 +269,7 @@ def test_interrupted_run_leaves_no_partial_part_and_resumes(raw7, out7, tmp_path
     for split_file in ("TrainSplit.txt", "TestSplit.txt"):
         shutil.copy(raw7 / "room" / split_file, raw / "room" / split_file)
     fx.write_7scenes(raw, "annex", {1: "train"}, frames=2)
-    conv = get_converter("7scenes")(raw)
+    conv = CONVERTERS.get("7scenes")(raw)
     calls = {"n": 0}
     original = TaskRunner.__call__
 
@@ -283,7 +284,7 @@ def test_interrupted_run_leaves_no_partial_part_and_resumes(raw7, out7, tmp_path
         prepare(conv, tmp_path / "out", PrepareConfig(**FAST), progress=False)
     dataset = tmp_path / "out" / "7scenes"
     assert list(read_manifest(dataset)["scenes"]) == ["annex"]
-    assert not list((dataset / "room").iterdir())  # no part, no temporary file
+    assert not (dataset / "room").exists() or not list((dataset / "room").iterdir())  # no part, no temporary file
     monkeypatch.setattr(TaskRunner, "__call__", original)
     summary = prepare(conv, tmp_path / "out", PrepareConfig(**FAST), progress=False)
     assert summary.reused == ["annex"] and summary.written == {"room": {"train": 4}}
@@ -308,8 +309,7 @@ def test_segmenter_hook_gets_the_fused_frames(raw7, tmp_path, monkeypatch):
         sample.edges = edges_array([1], [0], [0.5])
         return sample
 
-    monkeypatch.setattr("i2pbench.convert.pipeline.load_annotator", lambda name: annotate if name == "fake" else None)
-    prepare(get_converter("7scenes")(raw7), tmp_path, PrepareConfig(segmenter="fake", **FAST), scenes=["room"], progress=False)
+    prepare(CONVERTERS.get("7scenes")(raw7), tmp_path, PrepareConfig(segmenter="fake", **FAST), scenes=["room"], progress=False, annotator=lambda: annotate)
     assert len(seen) == 32 and {(s, f) for s, f, _ in seen} == {(s, f) for s in range(4) for f in range(4)}
     assert max(d for _, _, d in seen) < 0.01
     samples = read_samples(tmp_path)
@@ -357,7 +357,7 @@ def test_resize_updates_intrinsics(tmp_path):
 
 
 def test_tum_associates_skips_and_poses(rawtum, tmp_path):
-    summary = prepare(get_converter("tum")(rawtum), tmp_path, PrepareConfig(fragment_frames=6), progress=False)
+    summary = prepare(CONVERTERS.get("tum")(rawtum), tmp_path, PrepareConfig(fragment_frames=6), progress=False)
     samples = read_samples(tmp_path)
     assert [s.frame for s in samples] == [0, 1, 3, 4] and {s.split for s in samples} == {"test"}
     assert summary.skipped["freiburg3_room"] == {"no_depth": 1, "missing_pose": 1}
@@ -382,8 +382,11 @@ def test_prepare_command(rawtum, tmp_path):
     strict = runner.invoke(app, [*base, "--strict"])
     assert strict.exit_code == 1 and "no_depth" in strict.output and f"rgb/{fx.TUM_T0 + 0.2:.6f}.png" in strict.output
     assert not list(tmp_path.rglob("*.parquet"))
-    bad = runner.invoke(app, [*base, "-O", "undistort=maybe"])
-    assert bad.exit_code == 2 and "undistort" in bad.output
+    bad = runner.invoke(app, [*base, "--undistort", "maybe"])
+    assert bad.exit_code == 2 and "maybe" in bad.output
+    helped = runner.invoke(app, ["prepare", "tum", "--help"])
+    assert helped.exit_code == 0 and "--undistort" in helped.output and "remap fr1/fr2" in helped.output  # from TumOptions
+    assert "--fuse-scans" not in helped.output and "--fuse-scans" in runner.invoke(app, ["prepare", "kitti", "--help"]).output
     ok = runner.invoke(app, base)
     assert ok.exit_code == 0, ok.output
     assert "4 samples written" in ok.output and "'no_depth': 1" in ok.output and "'missing_pose': 1" in ok.output
@@ -391,14 +394,14 @@ def test_prepare_command(rawtum, tmp_path):
 
 
 def test_tum_fr1_is_undistorted(tmp_path):
-    from i2pbench.datasets.tum import INTRINSICS
+    from i2pbench.datasets.tum.converter import INTRINSICS
 
     (fx1, fy1, cx1, cy1), dist = INTRINSICS[1]
     K1 = np.array([[fx1, 0, cx1], [0, fy1, cy1], [0, 0, 1]])
     fx.write_tum(tmp_path, "rgbd_dataset_freiburg1_room", frames=2, K=K1, dist=np.array(dist))
     errors = {}
     for undistort in (True, False):
-        conv = get_converter("tum")(tmp_path, {"undistort": undistort})
+        conv = CONVERTERS.get("tum")(tmp_path, {"undistort": undistort})
         frame = conv.load_frame(conv.frame_refs("freiburg1_room", "freiburg1_room")[0])
         _, pinhole = fx.render(fx.pose_at(0), K1)
         valid = frame.depth_m > 0
@@ -410,7 +413,7 @@ def test_tum_fr1_is_undistorted(tmp_path):
 
 
 def test_tum_association_is_one_to_one():
-    from i2pbench.datasets.tum import associate, nearest
+    from i2pbench.datasets.tum.converter import associate, nearest
 
     a = np.array([0.0, 0.010, 0.1, 0.3])
     b = np.array([0.004, 0.012, 0.115, 0.5])
@@ -420,7 +423,7 @@ def test_tum_association_is_one_to_one():
 
 
 def test_tum_real_groundtruth_parses_and_associates(realdata, tmp_path):
-    from i2pbench.datasets.tum import read_groundtruth
+    from i2pbench.datasets.tum.converter import read_groundtruth
 
     gt_file = realdata / "tum_rgbd" / "evo_testdata_fr1_xyz_groundtruth" / "rgbd_dataset_freiburg1_xyz" / "groundtruth.txt"
     stamps, poses = read_groundtruth(gt_file)
@@ -432,7 +435,7 @@ def test_tum_real_groundtruth_parses_and_associates(realdata, tmp_path):
     rgb = 1305031102.175304 - 4.0 + np.arange(0, 40) / 30.0 * 3  # starts before the ground truth
     (folder / "rgb.txt").write_text("# a\n# b\n# c\n" + "".join(f"{t:.6f} rgb/{t:.6f}.png\n" for t in rgb))
     (folder / "depth.txt").write_text("# a\n# b\n# c\n" + "".join(f"{t + 0.007:.6f} depth/{t + 0.007:.6f}.png\n" for t in rgb))
-    conv = get_converter("tum")(tmp_path)
+    conv = CONVERTERS.get("tum")(tmp_path)
     np.testing.assert_allclose(conv.camera("freiburg1_xyz")[0][0], [517.3, 0, 318.6])
     refs = conv.frame_refs("freiburg1_xyz", "freiburg1_xyz")
     with_pose = [r for r in refs if r.info["pose"] is not None]
@@ -448,7 +451,7 @@ def test_tum_real_groundtruth_parses_and_associates(realdata, tmp_path):
 
 
 def test_rgbdv2_splits_depth_scale_and_gt(rawv2, tmp_path):
-    summary = prepare(get_converter("rgbdv2")(rawv2), tmp_path, PrepareConfig(**FAST), progress=False)
+    summary = prepare(CONVERTERS.get("rgbdv2")(rawv2), tmp_path, PrepareConfig(**FAST), progress=False)
     assert summary.written == {"scene_02": {"train": 2}, "scene_09": {"val": 2}, "scene_12": {"test": 2}}
     for s in read_samples(tmp_path):
         assert s.depth_scale == 10000.0
@@ -461,7 +464,7 @@ def test_rgbdv2_splits_depth_scale_and_gt(rawv2, tmp_path):
 
 
 def test_rgbdv2_scene_ply_crop(rawv2, tmp_path):
-    conv = get_converter("rgbdv2")(rawv2, {"cloud": "scene-ply"})
+    conv = CONVERTERS.get("rgbdv2")(rawv2, {"cloud": "scene-ply"})
     prepare(conv, tmp_path, PrepareConfig(pairing="single"), scenes=["scene_12"], progress=False)
     samples = read_samples(tmp_path)
     assert len(samples) == 2
@@ -480,16 +483,15 @@ def test_rgbdv2_scene_ply_crop(rawv2, tmp_path):
 
 @pytest.mark.parametrize("layout", ["7scenes", "tum", "rgbdv2"])
 def test_converters_on_synth(layout, tmp_path):
-    synth = pytest.importorskip("i2pbench.synth")
-    if not hasattr(synth, "synthesize") or importlib.util.find_spec(f"i2pbench.synth.{synth.LAYOUTS[layout]}") is None:
-        pytest.skip(f"i2pbench synth has no {layout} writer yet")
     from threadpoolctl import threadpool_limits
+
+    from i2pbench import synth
 
     with threadpool_limits(1):
         synth.synthesize(tmp_path / "raw", layout, scenes=1, frames=2, seed=0)
     meta = json.loads((tmp_path / "raw" / "synth.json").read_text())
     options = {"tum": {"undistort": False}}.get(layout, {})  # synth renders fr1 as an ideal pinhole
-    summary = prepare(get_converter(layout)(tmp_path / "raw", options), tmp_path / "out", PrepareConfig(**FAST), progress=False)
+    summary = prepare(CONVERTERS.get(layout)(tmp_path / "raw", options), tmp_path / "out", PrepareConfig(**FAST), progress=False)
     samples = read_samples(tmp_path / "out")
     frames = 2 * len(meta["scenes"][0].get("sequences", [None]))
     skipped = sum(sum(c.values()) for c in summary.skipped.values())
@@ -517,7 +519,7 @@ def median_nn(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_real_sevenscenes_frames_fuse(realdata, tmp_path):
-    conv = get_converter("7scenes")(realdata / "7scenes")
+    conv = CONVERTERS.get("7scenes")(realdata / "7scenes")
     assert conv.discover_scenes() == ["stairs"] and conv.split_of("stairs", "seq-02") == "train"
     frames = {(r.sequence, r.frame): conv.load_frame(r) for seq in conv.scene_sequences("stairs") for r in conv.frame_refs("stairs", seq)}
     assert len(frames) == 4
@@ -535,7 +537,7 @@ def test_real_sevenscenes_frames_fuse(realdata, tmp_path):
 
 
 def test_real_rgbdv2_frames_fuse_at_depth_over_10000(realdata, tmp_path):
-    conv = get_converter("rgbdv2")(realdata / "rgbd_scenes_v2")
+    conv = CONVERTERS.get("rgbdv2")(realdata / "rgbd_scenes_v2")
     refs = conv.frame_refs("scene_01", "scene_01")
     assert [r.frame for r in refs] == [0, 50, 100] and conv.split_of("scene_01", "scene_01") == "train"
     frames = [conv.load_frame(r) for r in refs]

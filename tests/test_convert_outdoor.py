@@ -17,10 +17,11 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from i2pbench import geometry
-from i2pbench.convert import ConversionError, get_converter
+from i2pbench.convert import ConversionError, CONVERTERS
 from i2pbench.convert.config import PrepareConfig
 from i2pbench.convert.pipeline import prepare
-from i2pbench.datasets import kitti, sens
+from i2pbench.datasets.kitti import converter as kitti
+from i2pbench.datasets.scannet import sens
 from i2pbench.reader import SampleReader
 from i2pbench.store import read_manifest
 
@@ -170,7 +171,7 @@ def test_sens_round_trip(scannet_raw, scannet_frames):
 @pytest.mark.parametrize("layout", ["export", "sens"])
 def test_scannet_prepare(scannet_raw, tmp_path, layout):
     config = PrepareConfig(fragment_frames=3, voxel=0.03, min_overlap=0.1)
-    converter = get_converter("scannet")(scannet_raw / layout)
+    converter = CONVERTERS.get("scannet")(scannet_raw / layout)
     summary = prepare(converter, tmp_path, config, progress=False)
     scene = converter.discover_scenes()[0]
     assert converter.scene_sequences(scene) == [layout]
@@ -197,7 +198,7 @@ def test_scannet_prepare(scannet_raw, tmp_path, layout):
 def test_scannet_export_and_sens_agree(scannet_raw, tmp_path):
     config = PrepareConfig(pairing="single", voxel=0.05)
     for layout in ("export", "sens"):
-        prepare(get_converter("scannet")(scannet_raw / layout), tmp_path / layout, config, progress=False)
+        prepare(CONVERTERS.get("scannet")(scannet_raw / layout), tmp_path / layout, config, progress=False)
     a = {s.frame: s for s in SampleReader(tmp_path / "export")}
     b = {s.frame: s for s in SampleReader(tmp_path / "sens")}
     assert sorted(a) == sorted(b) == [k for k in range(SCANNET_FRAMES) if k != LOST]
@@ -208,9 +209,9 @@ def test_scannet_export_and_sens_agree(scannet_raw, tmp_path):
 
 def test_scannet_split_file(scannet_raw, tmp_path):
     (tmp_path / "scannetv2_val.txt").write_text("scene0000_00\n")
-    converter = get_converter("scannet")(scannet_raw / "export", {"split_dir": str(tmp_path)})
+    converter = CONVERTERS.get("scannet")(scannet_raw / "export", {"split_dir": str(tmp_path)})
     assert converter.split_of("scene0000_00", "export") == "val"
-    assert get_converter("scannet")(scannet_raw / "export").split_of("scene0000_00", "export") == "test"
+    assert CONVERTERS.get("scannet")(scannet_raw / "export").split_of("scene0000_00", "export") == "test"
 
 
 def test_truncated_sens(scannet_raw, tmp_path):
@@ -226,9 +227,9 @@ def test_truncated_sens(scannet_raw, tmp_path):
         list(sens.iter_sens_frames(raw / "scene0002_00.sens"))
     config = PrepareConfig(pairing="single", voxel=0.05)
     with pytest.raises(ConversionError, match="truncated_file.*frame 3"):
-        prepare(get_converter("scannet")(tmp_path / "raw"), tmp_path / "strict", PrepareConfig(pairing="single", strict=True), progress=False)
+        prepare(CONVERTERS.get("scannet")(tmp_path / "raw"), tmp_path / "strict", PrepareConfig(pairing="single", strict=True), progress=False)
     assert not list((tmp_path / "strict").rglob("*.parquet"))
-    prepare(get_converter("scannet")(tmp_path / "raw"), tmp_path / "out", config, progress=False)
+    prepare(CONVERTERS.get("scannet")(tmp_path / "raw"), tmp_path / "out", config, progress=False)
     manifest = read_manifest(tmp_path / "out" / "scannet")["scenes"]["scene0002_00"]
     assert manifest["skipped"] == {"lost_tracking": 1, "truncated_file": 1}
     assert manifest["n_samples"] == 2  # frames 0 and 1 (2 lost tracking, 3 cut off)
@@ -290,7 +291,7 @@ KITTI_CONFIG = PrepareConfig(voxel=0.05, min_overlap=0.1)
 @pytest.fixture(scope="module")
 def kitti_left(kitti_raw, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("kitti_left")
-    prepare(get_converter("kitti")(kitti_raw, {"fuse_scans": 2}), out, KITTI_CONFIG, progress=False)
+    prepare(CONVERTERS.get("kitti")(kitti_raw, {"fuse_scans": 2}), out, KITTI_CONFIG, progress=False)
     return out
 
 
@@ -336,7 +337,7 @@ def test_kitti_samples(kitti_raw, kitti_left):
 
 def test_kitti_right_camera_scale_and_lidar_frame(kitti_raw, kitti_left, tmp_path):
     options = {"fuse_scans": 2, "camera": "right", "max_depth_scale": 5.0, "cloud_frame": "lidar"}
-    prepare(get_converter("kitti")(kitti_raw, options), tmp_path, KITTI_CONFIG, progress=False)
+    prepare(CONVERTERS.get("kitti")(kitti_raw, options), tmp_path, KITTI_CONFIG, progress=False)
     calib = kitti.read_calib(kitti_raw / "sequences" / "00" / "calib.txt")
     _, cam_from_cam0 = calib.camera("P3")
     for s in SampleReader(tmp_path):
@@ -363,8 +364,8 @@ def test_kitti_corrupt_scan(kitti_raw, tmp_path):
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(path.read_bytes()[:-5] if path.name == "000003.bin" else path.read_bytes())
     with pytest.raises(ConversionError, match="corrupt_scan.*000003.bin"):
-        prepare(get_converter("kitti")(raw, {"fuse_scans": 1}), tmp_path / "strict", PrepareConfig(strict=True, voxel=0.1), progress=False)
-    prepare(get_converter("kitti")(raw, {"fuse_scans": 1}), tmp_path / "out", PrepareConfig(voxel=0.1, min_overlap=0.1), progress=False)
+        prepare(CONVERTERS.get("kitti")(raw, {"fuse_scans": 1}), tmp_path / "strict", PrepareConfig(strict=True, voxel=0.1), progress=False)
+    prepare(CONVERTERS.get("kitti")(raw, {"fuse_scans": 1}), tmp_path / "out", PrepareConfig(voxel=0.1, min_overlap=0.1), progress=False)
     entry = read_manifest(tmp_path / "out" / "kitti")["scenes"]["00"]
     assert entry["skipped"] == {"corrupt_scan": 1}
     samples = {s.frame: s for s in SampleReader(tmp_path / "out")}
@@ -378,7 +379,7 @@ def test_scannet_on_synth(tmp_path):
     raw = tmp_path / "raw"
     synth.synthesize(raw, "scannet", scenes=1, frames=4, seed=3)
     lost = synth.read_manifest(raw)["scenes"][0]["lost_frames"]
-    prepare(get_converter("scannet")(raw), tmp_path / "out", PrepareConfig(fragment_frames=4, voxel=0.03, min_overlap=0.1), progress=False)
+    prepare(CONVERTERS.get("scannet")(raw), tmp_path / "out", PrepareConfig(fragment_frames=4, voxel=0.03, min_overlap=0.1), progress=False)
     entry = read_manifest(tmp_path / "out" / "scannet")["scenes"]["scene0000_00"]
     assert entry["skipped"] == {"lost_tracking": len(lost)}
     samples = list(SampleReader(tmp_path / "out"))
@@ -394,7 +395,7 @@ def test_kitti_on_synth_object_ids(tmp_path):
     synth = pytest.importorskip("i2pbench.synth")
     raw = tmp_path / "raw"
     synth.synthesize(raw, "kitti", scenes=1, frames=3, seed=5)
-    prepare(get_converter("kitti")(raw, {"fuse_scans": 1}), tmp_path / "out", PrepareConfig(voxel=0.05, min_overlap=0.1), progress=False)
+    prepare(CONVERTERS.get("kitti")(raw, {"fuse_scans": 1}), tmp_path / "out", PrepareConfig(voxel=0.05, min_overlap=0.1), progress=False)
     samples = list(SampleReader(tmp_path / "out"))
     assert [s.frame for s in samples] == [0, 1, 2]
     seq = kitti.KittiSequence.open(raw, "00", "left")
@@ -473,7 +474,7 @@ def test_kitti_real_pose_compensation(realdata):
 
 def test_kitti_real_prepare(realdata, tmp_path):
     seq = real_kitti(realdata)
-    converter = get_converter("kitti")(seq.root.parents[2], {"camera": "right", "fuse_scans": 1})
+    converter = CONVERTERS.get("kitti")(seq.root.parents[2], {"camera": "right", "fuse_scans": 1})
     prepare(converter, tmp_path, PrepareConfig(voxel=0.05), progress=False)
     samples = list(SampleReader(tmp_path))
     assert [s.frame for s in samples] == [1, 2, 3, 4, 5]
@@ -514,7 +515,7 @@ def write_capture(folder: Path, poses: str, depth_scale: float, stems: list[str]
 def test_rgbd_folder_trajectory_and_json(tmp_path):
     stems = ["1700000000.000000", "1700000000.100000", "1700000000.200000", "1700000000.300000"]
     write_capture(tmp_path / "raw" / "desk", "trajectory", 4000.0, stems)
-    converter = get_converter("rgbd-folder")(tmp_path / "raw", {"depth_scale": 4000.0})
+    converter = CONVERTERS.get("rgbd-folder")(tmp_path / "raw", {"depth_scale": 4000.0})
     prepare(converter, tmp_path / "out", PrepareConfig(fragment_frames=4, voxel=0.03, min_overlap=0.1), progress=False)
     entry = read_manifest(tmp_path / "out" / "rgbd-folder")["scenes"]["desk"]
     assert entry["skipped"] == {"missing_pose": 1}  # the last frame has no trajectory pose within 0.02 s
@@ -531,7 +532,7 @@ def test_rgbd_folder_trajectory_and_json(tmp_path):
 
 def test_rgbd_folder_pose_files_and_k_txt(tmp_path):
     write_capture(tmp_path / "cap", "files", 1000.0, ["0", "1", "2"])
-    prepare(get_converter("rgbd-folder")(tmp_path / "cap"), tmp_path / "out", PrepareConfig(fragment_frames=3, voxel=0.03, min_overlap=0.1), progress=False)
+    prepare(CONVERTERS.get("rgbd-folder")(tmp_path / "cap"), tmp_path / "out", PrepareConfig(fragment_frames=3, voxel=0.03, min_overlap=0.1), progress=False)
     samples = list(SampleReader(tmp_path / "out"))
     assert [s.frame for s in samples] == [0, 1, 2]
     for s in samples:
@@ -542,8 +543,8 @@ def test_rgbd_folder_pose_files_and_k_txt(tmp_path):
 def test_rgbd_folder_without_poses(tmp_path):
     write_capture(tmp_path / "cap", "none", 1000.0, ["0", "1"])
     with pytest.raises(ConversionError, match="no poses.*--pairing single"):
-        prepare(get_converter("rgbd-folder")(tmp_path / "cap"), tmp_path / "out", PrepareConfig(), progress=False)
-    prepare(get_converter("rgbd-folder")(tmp_path / "cap"), tmp_path / "out", PrepareConfig(pairing="single", voxel=0.03), progress=False)
+        prepare(CONVERTERS.get("rgbd-folder")(tmp_path / "cap"), tmp_path / "out", PrepareConfig(), progress=False)
+    prepare(CONVERTERS.get("rgbd-folder")(tmp_path / "cap"), tmp_path / "out", PrepareConfig(pairing="single", voxel=0.03), progress=False)
     samples = list(SampleReader(tmp_path / "out"))
     assert len(samples) == 2
     for s in samples:

@@ -40,7 +40,8 @@ def test_demo_numbers(demo):
     oracle = main[main["method"] == "oracle"]
     identity = results[results["method"] == "identity-prior"]
     assert len(oracle) > 0 and oracle["RR"].mean() == 1.0  # GT matches with 1 px noise, 20 % outliers
-    assert oracle["IR"].mean() == pytest.approx(0.8, abs=0.05)  # the oracle's 20 % wrong points
+    assert oracle["IR_depth"].mean() == pytest.approx(0.8, abs=0.05)  # the oracle's 20 % wrong points
+    assert (oracle["IR"] <= oracle["IR_depth"]).all()  # MATR's IR also counts pixels nudged onto depth holes
     zero = identity[(identity["prior_rotation_deg"] == 0) & (identity["prior_translation_m"] == 0)]
     assert zero["RR"].mean() == 1.0  # a zero-noise prior is the GT pose
     assert identity.loc[identity["prior_level"] == "main", "RR"].mean() < 1.0  # 5 deg / 10 cm is not
@@ -60,12 +61,13 @@ def test_demo_rerun_reuses_finished_stages(demo):
 
 
 def test_demo_settings_are_checked():
-    from i2pbench.demo import available_segmenter
+    from i2pbench.demo import checked_segmenter
+    from i2pbench.errors import PluginError
 
     with pytest.raises(ValueError, match="fragment_frames"):
         DemoConfig(frames=8, fragment_frames=12)
     with pytest.raises(ValueError, match="at least one method"):
         DemoConfig(methods=())
-    assert available_segmenter(None) is None
-    with pytest.raises(ValueError, match="no-such-segmenter"):
-        available_segmenter("no-such-segmenter")
+    assert checked_segmenter(None) is None and checked_segmenter("slic") == "slic"
+    with pytest.raises(PluginError, match="no-such-segmenter"):
+        checked_segmenter("no-such-segmenter")

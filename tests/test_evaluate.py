@@ -12,15 +12,8 @@ import pytest
 from typer.testing import CliRunner
 
 from i2pbench.cli import app
-from i2pbench.evaluate import (
-    EvalConfig,
-    bootstrap_ci,
-    results_frame,
-    score_predictions,
-    score_sample,
-    summarize,
-    unanswered_row,
-)
+from i2pbench.evaluate import EvalConfig, results_frame, score_predictions, score_sample
+from i2pbench.summary import bootstrap_ci, summarize
 from i2pbench.geometry import backproject, invert, make_pose, perturb_pose, transform
 from i2pbench.predictions import Prediction, PredictionsError, read_predictions, write_predictions
 from i2pbench.store import DatasetWriter
@@ -31,6 +24,12 @@ W, H = 160, 120
 
 def small(seed: int, **kw):
     return toy_sample(seed, width=W, height=H, **kw)
+
+
+def answer(sample, pixels=None, points=None, T=None) -> Prediction:
+    """A prediction of correspondences and/or a pose for a sample."""
+    empty = pixels is None
+    return Prediction(sample.sample_id, np.zeros((0, 2)) if empty else pixels, np.zeros((0, 3)) if empty else points, T_cam_from_cloud=T)
 
 
 def perfect(sample, n: int = 300, seed: int = 0) -> Prediction:
@@ -128,16 +127,16 @@ def test_given_pose_metrics_and_statuses():
     s = small(2)
     cfg = EvalConfig(rr_threshold=0.05)
     shift = make_pose(np.eye(3), [0.0, 0.03, 0.0]) @ s.T_cam_from_cloud
-    row = score_sample(s, None, None, shift, cfg)
+    row = score_sample(s, answer(s, T=shift), cfg)
     assert row["status"] == "ok" and row["pose_source"] == "given"
     assert row["RMSE"] == pytest.approx(0.03) and row["RTE"] == pytest.approx(0.03) and row["RR"] == 1.0
     assert np.isnan(row["IR"]) and np.isnan(row["FMR"])  # pose-only answer: no correspondence metrics
-    assert score_sample(s, None, None, make_pose(np.eye(3), [0.06, 0, 0]) @ s.T_cam_from_cloud, cfg)["RR"] == 0.0
+    assert score_sample(s, answer(s, T=make_pose(np.eye(3), [0.06, 0, 0]) @ s.T_cam_from_cloud), cfg)["RR"] == 0.0
     squashed = s.T_cam_from_cloud.copy()
     squashed[:3, :3] *= 2
-    assert score_sample(s, None, None, squashed, cfg)["status"] == "invalid_pose"
+    assert score_sample(s, answer(s, T=squashed), cfg)["status"] == "invalid_pose"
     few = perfect(s, n=3)
-    row = score_sample(s, few.pixels, few.points, None, cfg)
+    row = score_sample(s, answer(s, few.pixels, few.points), cfg)
     assert row["status"] == "too_few" and row["RR"] == 0.0 and row["IR"] == 1.0 and row["n_corr"] == 3
 
 
@@ -145,7 +144,7 @@ def test_pose_from_bad_correspondences_is_a_failure_not_an_exception():
     s = small(3)
     pred = perfect(s, n=20)
     collinear = np.outer(np.linspace(0, 1, 20), [1.0, 2.0, 3.0])
-    row = score_sample(s, pred.pixels, collinear, None, EvalConfig())
+    row = score_sample(s, answer(s, pred.pixels, collinear), EvalConfig())
     assert row["status"] == "failed_pose" and row["RR"] == 0.0 and "collinear" in row["message"]
 
 
@@ -154,10 +153,10 @@ def test_known_inlier_share_gives_that_ir_and_fmr():
     pred = perfect(s, n=200)
     points = pred.points.astype(np.float64)
     points[:150] += [0.0, 0.0, 0.3]  # 25 % inliers remain
-    row = score_sample(s, pred.pixels, points, None, EvalConfig())
+    row = score_sample(s, answer(s, pred.pixels, points), EvalConfig())
     assert row["IR"] == pytest.approx(0.25) and row["FMR"] == 1.0 and row["IR_no_depth_share"] == 0.0
     assert row["FMR"] == 1.0
-    assert score_sample(s, pred.pixels, points, None, EvalConfig(fmr_threshold=0.3))["FMR"] == 0.0
+    assert score_sample(s, answer(s, pred.pixels, points), EvalConfig(fmr_threshold=0.3))["FMR"] == 0.0
 
 
 def test_rescaled_cloud_is_scored_in_metres():
@@ -168,7 +167,7 @@ def test_rescaled_cloud_is_scored_in_metres():
     s.T_cam_from_cloud[:3, 3] *= scale
     s.source["cloud_scale"] = scale
     T_est = make_pose(np.eye(3), [0.04 * scale, 0, 0]) @ s.T_cam_from_cloud  # 4 cm in metres
-    row = score_sample(s, None, None, T_est, EvalConfig(rr_threshold=0.05))
+    row = score_sample(s, answer(s, T=T_est), EvalConfig(rr_threshold=0.05))
     assert row["RMSE"] == pytest.approx(0.04) and row["RTE"] == pytest.approx(0.04) and row["RR"] == 1.0
 
 
@@ -179,8 +178,6 @@ def test_missing_sample_counts_as_failed():
     assert missing["status"] == "missing" and missing["RR"] == 0.0 and missing["IR"] == 0.0
     summary = summarize(results, EvalConfig())
     assert summary["overall"]["n_failed"] == 1 and summary["overall"]["RR"] == 0.5
-    with pytest.raises(ValueError, match="status"):
-        unanswered_row(samples[0], EvalConfig(), status="ok")
 
 
 def test_eval_config_keys_are_strict():
@@ -197,7 +194,7 @@ def test_eval_config_keys_are_strict():
 
 def _row(dataset, scene, k, RR, IR, RRE=np.nan, status="ok"):
     return {"sample_id": f"{dataset}/{scene}/s/{k}", "dataset": dataset, "scene": scene, "split": "test",
-            "IR": IR, "IR_px": IR, "FMR": float(IR >= 0.1), "FMR_px": float(IR >= 0.1), "RR": RR,
+            "IR": IR, "IR_depth": IR, "IR_px": IR, "FMR": float(IR >= 0.1), "FMR_px": float(IR >= 0.1), "RR": RR,
             "RMSE": 0.01 if RR else 0.2, "RRE": RRE, "RTE": RRE / 100, "n_corr": 10, "IR_no_depth_share": 0.0,
             "n_pnp_inliers": 5, "pose_source": "estimated", "status": status, "message": "",
             "rr_threshold": 0.05, "runtime_s": np.nan}
@@ -325,11 +322,11 @@ def test_matr_style_gt_matches_on_real_7scenes_depth(realdata):
     assert keep.sum() > 5000  # the frames overlap
     pixels, points = uv[keep], cloud[j[keep]]
     cfg = EvalConfig(rr_threshold=0.025)
-    row = score_sample(sample, pixels, points, None, cfg)
+    row = score_sample(sample, answer(sample, pixels, points), cfg)
     assert row["status"] == "ok" and row["IR"] == 1.0 and row["IR_px"] == 1.0 and row["IR_no_depth_share"] == 0.0
     assert row["RR"] == 1.0 and row["RRE"] < 0.2 and row["RTE"] < 0.01  # GT rotations there are not orthonormal
     wrong = points.copy()
     swap = rng.random(len(points)) < 0.5
     wrong[swap] = cloud[rng.integers(0, len(cloud), swap.sum())]
-    row = score_sample(sample, pixels, wrong, None, cfg)
+    row = score_sample(sample, answer(sample, pixels, wrong), cfg)
     assert abs(row["IR"] - (1 - swap.mean())) < 0.05 and row["RR"] == 1.0

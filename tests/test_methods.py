@@ -12,18 +12,8 @@ import pytest
 from i2pbench.config import ConfigError, from_mapping, parse_assignments
 from i2pbench.evaluate import EvalConfig, score_sample
 from i2pbench.geometry import perturb_pose, transform
-from i2pbench.method import (
-    ENTRY_POINT_GROUP,
-    LeakError,
-    Method,
-    MethodError,
-    MissingPrediction,
-    Prediction,
-    SampleView,
-    available_methods,
-    create_method,
-    method_class,
-)
+from i2pbench.errors import PluginError
+from i2pbench.method import METHODS, LeakError, Method, MissingPrediction, Prediction, SampleView, create_method, view_fields
 from i2pbench.predictions import Prediction as FilePrediction
 from i2pbench.predictions import write_predictions
 from i2pbench.toy import toy_sample
@@ -48,8 +38,17 @@ class EchoMethod(Method):
 # ---------------------------------------------------------------- the view hides GT
 
 
+def view_of(sample, inputs=frozenset()):
+    return SampleView(view_fields(sample, inputs))
+
+
+def test_depth_is_hidden_unless_declared(sample):
+    assert view_of(sample).depth is None and view_of(sample).depth_m is None
+    np.testing.assert_array_equal(view_of(sample, {"depth"}).depth_m, sample.depth_m)
+
+
 def test_sample_view_hides_ground_truth(sample):
-    view = SampleView(sample)
+    view = view_of(sample, {"depth"})
     for name in ("T_cam_from_cloud", "edges", "source", "overlap"):
         with pytest.raises(LeakError, match=name):
             getattr(view, name)
@@ -70,7 +69,7 @@ def test_sample_view_hides_ground_truth(sample):
 
 def test_identity_prior_returns_the_prior(sample):
     prior = perturb_pose(sample.T_cam_from_cloud, 5.0, 0.1, np.random.default_rng(0))
-    pred = create_method("identity-prior").predict(SampleView(sample), prior)
+    pred = create_method("identity-prior").predict(view_of(sample), prior)
     np.testing.assert_array_equal(pred.T_cam_from_cloud, prior)
     assert len(pred.pixels) == 0
 
@@ -83,13 +82,13 @@ def test_oracle_without_noise_is_exact(sample):
     cam = transform(sample.T_cam_from_cloud, pred.points.astype(np.float64))
     uv = cam[:, :2] / cam[:, 2:] * sample.intrinsics[[0, 1], [0, 1]] + sample.intrinsics[:2, 2]
     np.testing.assert_allclose(pred.pixels, uv, atol=1e-3)
-    row = score_sample(sample, pred.pixels, pred.points, None, EVAL)
+    row = score_sample(sample, pred, EVAL)
     assert row["IR"] == 1.0 and row["RR"] == 1.0 and row["RMSE"] < 1e-3
 
 
 def test_oracle_outlier_share_sets_the_inlier_ratio(sample):
     pred = create_method("oracle", {"outlier_ratio": 0.5, "max_correspondences": 1000}).predict(sample, np.eye(4))
-    row = score_sample(sample, pred.pixels, pred.points, None, EVAL)
+    row = score_sample(sample, pred, EVAL)
     assert abs(row["IR"] - 0.5) < 0.05
     again = create_method("oracle", {"outlier_ratio": 0.5, "max_correspondences": 1000}).predict(sample, np.eye(4))
     np.testing.assert_array_equal(pred.pixels, again.pixels)  # seeded by the sample id
@@ -101,12 +100,12 @@ def test_predictions_method_reads_a_file(tmp_path, sample):
     pose = perturb_pose(sample.T_cam_from_cloud, 1.0, 0.01, np.random.default_rng(2))
     path = write_predictions(tmp_path / "pred.parquet", [FilePrediction(sample.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=pose, runtime_s=0.25)])
     method = create_method("predictions", {"path": str(path)})
-    pred = method.predict(SampleView(sample), np.eye(4))
+    pred = method.predict(view_of(sample), np.eye(4))
     np.testing.assert_array_equal(pred.T_cam_from_cloud, pose)
     assert pred.runtime_s == 0.25
     other = toy_sample(4, frame=9, width=64, height=48)
     with pytest.raises(MissingPrediction, match=other.sample_id):
-        method.predict(SampleView(other), np.eye(4))
+        method.predict(view_of(other), np.eye(4))
     before = method.fingerprint()["sha256"]
     write_predictions(path, [FilePrediction(sample.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=np.eye(4))])
     assert create_method("predictions", {"path": str(path)}).fingerprint()["sha256"] != before
@@ -131,7 +130,7 @@ def test_unknown_config_key_is_named():
         create_method("oracle", {"outlier_ratio": "half"})
     with pytest.raises(ConfigError, match="outlier_ratio in"):
         create_method("oracle", {"outlier_ratio": 1.5})
-    with pytest.raises(MethodError, match="unknown method 'nope'.*identity-prior"):
+    with pytest.raises(PluginError, match="unknown method 'nope'.*identity-prior"):
         create_method("nope")
 
 
@@ -155,22 +154,22 @@ def test_nested_config_errors_name_the_path():
 
 
 def _entry_points_with(monkeypatch, **values):
-    points = [importlib.metadata.EntryPoint(name=n, value=v, group=ENTRY_POINT_GROUP) for n, v in values.items()]
+    points = [importlib.metadata.EntryPoint(name=n, value=v, group=METHODS.group) for n, v in values.items()]
     real = importlib.metadata.entry_points
 
     def fake(**kw):
-        return importlib.metadata.EntryPoints(points) if kw.get("group") == ENTRY_POINT_GROUP else real(**kw)
+        return importlib.metadata.EntryPoints(points) if kw.get("group") == METHODS.group else real(**kw)
 
     monkeypatch.setattr(importlib.metadata, "entry_points", fake)
 
 
 def test_entry_point_registration(monkeypatch):
     _entry_points_with(monkeypatch, echo=f"{__name__}:EchoMethod", broken="no_such_module_xyz:Thing", notamethod=f"{__name__}:EVAL")
-    assert {"echo", "broken", "identity-prior", "oracle", "predictions"} <= set(available_methods())
-    assert method_class("echo") is EchoMethod
-    view = SampleView(toy_sample(0, width=64, height=48))
+    assert {"echo", "broken", "identity-prior", "oracle", "predictions"} <= set(METHODS.names())
+    assert METHODS.get("echo") is EchoMethod
+    view = view_of(toy_sample(0, width=64, height=48))
     assert create_method("echo").predict(view, np.eye(4)).T_cam_from_cloud[0, 0] == 1.0
-    with pytest.raises(MethodError, match="no_such_module_xyz"):
-        method_class("broken")
-    with pytest.raises(MethodError, match="not a subclass"):
-        method_class("notamethod")
+    with pytest.raises(PluginError, match="no_such_module_xyz"):
+        METHODS.get("broken")
+    with pytest.raises(PluginError, match="not a subclass"):
+        METHODS.get("notamethod")

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 from i2pbench.geometry import backproject, invert, make_pose, perturb_pose, project, transform
 from i2pbench.metrics import (
     inlier_ratio_3d,
+    inlier_ratio_depth_only,
     inlier_ratio_px,
     metric_scale,
     registration_rmse,
@@ -104,14 +105,12 @@ def test_inlier_ratio_3d_of_a_known_inlier_share():
     outliers = rng.choice(200, 70, replace=False)
     direction = rng.normal(size=(70, 3))
     points[outliers] += 0.2 * direction / np.linalg.norm(direction, axis=1, keepdims=True)  # 20 cm > 5 cm
-    ir, no_depth = inlier_ratio_3d(pixels, points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05)
-    assert ir == pytest.approx(130 / 200)
-    assert no_depth == 0.0
+    assert inlier_ratio_3d(pixels, points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05) == pytest.approx(130 / 200)
     # a 30 cm radius accepts the 20 cm outliers too
-    assert inlier_ratio_3d(pixels, points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.3)[0] == 1.0
+    assert inlier_ratio_3d(pixels, points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.3) == 1.0
 
 
-def test_inlier_ratio_3d_leaves_out_pixels_without_depth():
+def test_pixels_without_depth_are_outliers_of_ir_and_left_out_of_ir_depth():
     rng = np.random.default_rng(5)
     sample = toy_sample(2, width=160, height=120)
     pixels, points = gt_correspondences(sample, 100, rng)
@@ -119,10 +118,43 @@ def test_inlier_ratio_3d_leaves_out_pixels_without_depth():
     holes = np.arange(80, 100)  # 20 inliers whose depth pixel is erased
     depth_m = sample.depth_m.copy()
     depth_m[pixels[holes, 1].astype(int), pixels[holes, 0].astype(int)] = 0
-    ir, no_depth = inlier_ratio_3d(pixels, points, depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05)
-    assert no_depth == pytest.approx(0.2)
-    assert ir == pytest.approx(60 / 80)
-    assert np.isnan(inlier_ratio_3d(pixels[:0], points[:0], depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05)[0])
+    assert inlier_ratio_3d(pixels, points, depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05) == pytest.approx(60 / 100)
+    ir_depth, no_depth = inlier_ratio_depth_only(pixels, points, depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05)
+    assert no_depth == pytest.approx(0.2) and ir_depth == pytest.approx(60 / 80)
+    assert np.isnan(inlier_ratio_3d(pixels[:0], points[:0], depth_m, sample.intrinsics, sample.T_cam_from_cloud, 0.05))
+
+
+def test_matr_ir_on_a_hand_computed_case_with_holes_far_depth_and_off_image_pixels():
+    """A 4x4 image, K = f 2, c (1.5, 1.5), GT identity. Depth: 1 m everywhere but a hole at (0, 0) and 7 m at
+    (3, 3). Six correspondences: two exact (pixel (1, 1) and (2, 2) lifted to their depth), one exact at the
+    hole, one exact at 7 m (beyond MATR's 6 m limit), one 10 cm off, one pixel outside the image pointing
+    at a correct point. MATR counts all six: 2 inliers / 6. The depth-only ratio keeps the 7 m one (3 of
+    the 4 with depth are within 5 cm) and leaves out the hole and the off-image pixel."""
+    K = np.array([[2.0, 0, 1.5], [0, 2.0, 1.5], [0, 0, 1]])
+    depth = np.ones((4, 4), np.float32)
+    depth[0, 0], depth[3, 3] = 0.0, 7.0
+
+    def lift(u, v, z):
+        return [(u - 1.5) / 2 * z, (v - 1.5) / 2 * z, z]
+
+    pixels = np.array([[1, 1], [2, 2], [0, 0], [3, 3], [1, 2], [-5, 1]], np.float64)
+    points = np.array([lift(1, 1, 1), lift(2, 2, 1), lift(0, 0, 1), lift(3, 3, 7), lift(1, 2, 1.1), lift(1, 1, 1)])
+    assert inlier_ratio_3d(pixels, points, depth, K, np.eye(4), 0.05, depth_limit_m=6.0) == pytest.approx(2 / 6)
+    ir_depth, no_depth = inlier_ratio_depth_only(pixels, points, depth, K, np.eye(4), 0.05)
+    assert ir_depth == pytest.approx(3 / 4) and no_depth == pytest.approx(2 / 6)
+
+
+def test_off_image_pixels_lower_ir_and_ir_px():
+    """The inflation the depth-only ratio allowed: half the correspondences wrong with pixels off the image."""
+    rng = np.random.default_rng(8)
+    sample = toy_sample(4, width=160, height=120)
+    pixels, points = gt_correspondences(sample, 100, rng)
+    pixels[50:] = -50.0  # the wrong half: off the image
+    points[50:] = points[:50] + 1.0
+    K, T = sample.intrinsics, sample.T_cam_from_cloud
+    assert inlier_ratio_3d(pixels, points, sample.depth_m, K, T, 0.05) == pytest.approx(0.5)
+    assert inlier_ratio_px(pixels, points, K, T, 8.0, 160, 120) == pytest.approx(0.5)
+    assert inlier_ratio_depth_only(pixels, points, sample.depth_m, K, T, 0.05)[0] == 1.0  # what a cheat would show
 
 
 def test_inlier_ratio_3d_in_a_rescaled_cloud():
@@ -135,13 +167,12 @@ def test_inlier_ratio_3d_in_a_rescaled_cloud():
     points_scaled = points * s
     points_scaled[:10] += 0.04 * s * np.array([1.0, 0, 0])  # 4 cm in metres: still inliers at 5 cm
     points_scaled[10:15] += 0.06 * s * np.array([0, 1.0, 0])  # 6 cm: outliers
-    ir, _ = inlier_ratio_3d(pixels, points_scaled, sample.depth_m, sample.intrinsics, T_scaled, 0.05, scale=1 / s)
-    assert ir == pytest.approx(45 / 50)
+    assert inlier_ratio_3d(pixels, points_scaled, sample.depth_m, sample.intrinsics, T_scaled, 0.05, scale=1 / s) == pytest.approx(45 / 50)
 
 
 def test_inlier_ratio_px_of_a_known_inlier_share_and_the_radius_edge():
     rng = np.random.default_rng(7)
-    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    K = np.array([[500.0, 0, 500], [0, 500.0, 500], [0, 0, 1]])  # a 1000 x 1000 image holds every projection
     T = random_pose(rng)
     cam = np.column_stack([rng.uniform(-1, 1, 100), rng.uniform(-1, 1, 100), rng.uniform(2, 6, 100)])
     points = transform(invert(T), cam)
@@ -152,7 +183,7 @@ def test_inlier_ratio_px_of_a_known_inlier_share_and_the_radius_edge():
     angle = rng.uniform(0, 2 * np.pi, 10)
     shift[60:70] = 25 * np.column_stack([np.cos(angle), np.sin(angle)])  # far outliers
     assert reprojection_errors(pixels + shift, points, K, T)[:30] == pytest.approx(np.full(30, 7.9))
-    assert inlier_ratio_px(pixels + shift, points, K, T, 8.0) == pytest.approx(60 / 100)  # 30 shifted 7.9 + 30 exact
+    assert inlier_ratio_px(pixels + shift, points, K, T, 8.0, 1000, 1000) == pytest.approx(60 / 100)  # 30 shifted 7.9 + 30 exact
     behind = points.copy()
     behind[70:] = transform(invert(T), cam[70:] * np.array([1, 1, -1]))  # behind the camera: never inliers
-    assert inlier_ratio_px(pixels + shift, behind, K, T, 8.0) == pytest.approx(30 / 100)
+    assert inlier_ratio_px(pixels + shift, behind, K, T, 8.0, 1000, 1000) == pytest.approx(30 / 100)

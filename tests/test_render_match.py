@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from i2pbench.config import ConfigError
-from i2pbench.convert import PrepareConfig, get_converter
+from i2pbench.convert import PrepareConfig, CONVERTERS
 from i2pbench.convert.pipeline import prepare
 from i2pbench.geometry import perturb_pose, seed_for
-from i2pbench.method import SampleView, create_method
+from i2pbench.method import SampleView, create_method, view_fields
 from i2pbench.methods.render_match import match_descriptors, render_cloud, resolve_features
 from i2pbench.protocol import load_protocol
 from i2pbench.reader import SampleReader
@@ -29,7 +29,7 @@ def data(tmp_path_factory):
     """One synthetic 7-Scenes-layout room (textured walls and objects), 6-frame fragments: 6 test images."""
     base = tmp_path_factory.mktemp("render_match")
     synthesize(base / "raw", "7scenes", scenes=1, frames=12, seed=0)
-    prepare(get_converter("7scenes")(base / "raw"), base / "data", PrepareConfig(fragment_frames=6, stride=2), None, progress=False)
+    prepare(CONVERTERS.get("7scenes")(base / "raw"), base / "data", PrepareConfig(fragment_frames=6, stride=2), None, progress=False)
     return base / "data"
 
 
@@ -94,7 +94,7 @@ def test_features_fall_back_to_orb_without_sift(monkeypatch):
     assert resolve_features("auto") == "sift"
     monkeypatch.delattr(cv2, "SIFT_create")
     assert resolve_features("auto") == "orb"
-    with pytest.raises(RuntimeError, match="no SIFT"):
+    with pytest.raises(ConfigError, match="no SIFT"):
         resolve_features("sift")
 
 
@@ -131,15 +131,16 @@ def test_most_correspondences_are_inliers(run):
 def test_does_not_use_the_image_depth(test_sample):
     prior = prior_of(test_sample)
     method = create_method("render-match")
-    with_depth = method.predict(SampleView(test_sample), prior)
-    without = method.predict(SampleView(replace(test_sample, depth=None)), prior)
+    with_depth = method.predict(SampleView(view_fields(test_sample, {"depth"})), prior)
+    without = method.predict(SampleView(view_fields(test_sample, set())), prior)
+    assert SampleView(view_fields(test_sample, set())).depth is None
     assert len(with_depth.pixels) > 0
     np.testing.assert_array_equal(with_depth.pixels, without.pixels)
     np.testing.assert_array_equal(with_depth.points, without.points)
 
 
 def test_orb_features_also_register(test_sample):
-    pred = create_method("render-match", {"features": "orb", "iterations": 1}).predict(SampleView(test_sample), prior_of(test_sample))
+    pred = create_method("render-match", {"features": "orb", "iterations": 1}).predict(SampleView(view_fields(test_sample, set())), prior_of(test_sample))
     assert len(pred.pixels) >= 20 and pred.scores.min() >= 0 and pred.scores.max() <= 1
 
 
@@ -149,7 +150,7 @@ def test_no_points_or_no_texture_gives_no_correspondences(test_sample, kind):
         sample = replace(test_sample, points=np.zeros((0, 3), np.float32), colors=np.zeros((0, 3), np.uint8))
     else:  # one grey for every point: the rendering has no keypoints
         sample = replace(test_sample, colors=np.full_like(test_sample.colors, 128))
-    pred = create_method("render-match").predict(SampleView(sample), prior_of(sample))
+    pred = create_method("render-match").predict(SampleView(view_fields(sample, set())), prior_of(sample))
     assert pred.pixels.shape == (0, 2) and pred.points.shape == (0, 3) and len(pred.scores) == 0
 
 

@@ -9,13 +9,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from i2pbench.evaluate import RESULT_COLUMNS, EvalConfig, definitions
+from i2pbench.evaluate import RESULT_COLUMNS, EvalConfig
 from i2pbench.reports.build import parse_formats, write_report
 from i2pbench.reports.figures import correspondence_figure, recall_at, rr_vs_prior_noise, rr_vs_threshold
 from i2pbench.reports.latex import escape, render_latex
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import RunFormatError, load_run
-from i2pbench.runner import correspondence_file
+from i2pbench.predictions import Prediction, write_predictions
+from i2pbench.runfiles import RunFiles
+from i2pbench.summary import run_summary
 from i2pbench.reports.tables import all_tables, cross_scene_table, per_dataset_table, pose_error_table, runtime_table, SceneStats
 
 EVAL = EvalConfig(rr_threshold=0.025, bootstrap_samples=0)
@@ -31,7 +33,7 @@ def row(method, cell, scene, frame, IR, RMSE, RRE=1.0, RTE=0.01, runtime=0.1, da
         RRE=RRE if ok else np.nan, RTE=RTE if ok else np.nan, n_corr=100, IR_no_depth_share=0.0, n_pnp_inliers=50,
         pose_source="estimated", status="ok" if ok else "failed_pose", message="", rr_threshold=EVAL.rr_threshold,
         runtime_s=runtime, method=method, cell=cell, test=scene, prior_rotation_deg=5.0, prior_translation_m=0.1,
-        prior_level="main", privileged=method == "oracle",
+        prior_level="main", privileged=method == "oracle", isolated=method != "oracle", inputs="", job=f"{method}-{cell}-{scene}",
     )
     values.update(extra)
     return values
@@ -45,24 +47,24 @@ def cell_entry(name, train, tests, label=""):
     }
 
 
-def write_run(path, rows, cells, methods=("matr_like", "weak", "oracle"), summary_extra=None, data=None):
-    """RUN/results.parquet, summary.json and config.json with the keys the runner writes."""
+def write_run(path, rows, cells, methods=("matr_like", "weak", "oracle"), summary_extra=None, data=None, tests=None):
+    """RUN/results.parquet, config.json and the summary.json the runner's summary module builds from them."""
     path.mkdir(parents=True, exist_ok=True)
     frame = pd.DataFrame(rows)
     frame.to_parquet(path / "results.parquet", index=False)
-    tests = {}
-    for c in cells:
-        keys = frame.loc[frame["cell"] == c["name"], ["dataset", "scene", "test"]].drop_duplicates()
-        tests[c["name"]] = [{"label": t, "key": f"{d}/{s}"} for d, s, t in keys.itertuples(index=False)]
-    summary = {
-        "definitions": definitions(EVAL),
-        "protocol": {"name": "handmade", "cells": cells, "evaluation": EVAL.to_dict(), "prior": {"rotation_deg": 5.0, "translation_m": 0.1}, "tests": tests},
-        "methods": {m: {"uses_ground_truth": m == "oracle"} for m in methods},
-        "leaking": False, "leak_reasons": [], "warnings": [],
-        **(summary_extra or {}),
+    if tests is None:
+        tests = {}
+        for c in cells:
+            keys = frame.loc[frame["cell"] == c["name"], ["dataset", "scene", "test"]].drop_duplicates()
+            tests[c["name"]] = [{"label": t, "key": f"{d}/{s}", "dataset": d, "scene": s} for d, s, t in keys.itertuples(index=False)]
+    run = {
+        "run_format_version": 2, "missing_tests": [], "tests": {c["name"]: tests.get(c["name"], []) for c in cells},
+        "protocol": {"name": "handmade", "cells": cells, "prior": {"rotation_deg": 5.0, "translation_m": 0.1, "seed": 0, "sweep": []}},
+        "methods": {m: {"name": m, "uses_ground_truth": m == "oracle", "config": {}, "inputs": []} for m in methods},
     }
+    summary = {**run_summary(run, frame, EVAL, {}), **(summary_extra or {})}
     (path / "summary.json").write_text(json.dumps(summary))
-    (path / "config.json").write_text(json.dumps({"data": str(data) if data else "", "versions": {"numpy": np.__version__}}))
+    (path / "config.json").write_text(json.dumps({"data": str(data) if data else "", "versions": {"numpy": np.__version__}, "run": run}))
     return path
 
 
@@ -148,8 +150,8 @@ def _balanced(tex: str) -> bool:
 def test_latex_is_balanced_escaped_and_bolds_the_best(tmp_path, run_dir):
     results = pd.read_parquet(run_dir / "results.parquet")
     results["method"] = results["method"].replace({"matr_like": "my_method & co 50% #1"})
-    results.to_parquet(run_dir / "results.parquet", index=False)
-    run = load_run(run_dir)
+    renamed = write_run(tmp_path / "renamed", results.to_dict("records"), [cell_entry("C", "chess", ["fire", "heads"])], methods=["my_method & co 50% #1", "weak", "oracle"])
+    run = load_run(renamed)
     table = cross_scene_table(run, SceneStats(run))
     tex = render_latex(table)
     assert _balanced(tex)
@@ -268,8 +270,9 @@ def test_correspondence_figure_marks_inliers(tmp_path):
     points[:10] += np.float32(0.5)  # 10 of 40 correspondences are 50 cm off: outliers
     rows = [row("m", "C", "fire", 0, 0.75, 0.01, sample_id=sample.sample_id)]
     run_dir = write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire"])], methods=["m"], data=tmp_path / "data")
-    (run_dir / "correspondences" / "m").mkdir(parents=True)
-    np.savez(correspondence_file(run_dir / "correspondences" / "m", sample.sample_id), pixels=uv[pick], points=points, cell=np.array("C"))
+    job = RunFiles(run_dir).predictions(rows[0]["job"])
+    job.parent.mkdir(parents=True)
+    write_predictions(job, [Prediction(sample.sample_id, uv[pick], points)])
     path = correspondence_figure(load_run(run_dir), "m", sample.sample_id, tmp_path / "fig")
     import matplotlib.image as mpimg
 
@@ -288,11 +291,8 @@ def test_shipped_protocol_labels_and_sweep_rows(tmp_path):
     rows = [row("m1", "C", "fire", 0, 0.5, 0.01, test="C->F"), row("m2", "C", "fire", 0, 0.4, 0.01, test="C->F")]
     rows += [row("m1", "O", "fire", 0, 0.3, 0.01, test="O->F"), row("m2", "O", "fire", 0, 0.2, 0.01, test="O->F")]
     rows.append(row("m1", "C", "fire", 0, 0.99, 0.01, test="C->F", prior_level="sweep", prior_rotation_deg=20.0, prior_translation_m=0.4))
-    run_dir = write_run(tmp_path / "run", rows, protocol["cells"], methods=["m1", "m2"])
-    summary = json.loads((run_dir / "summary.json").read_text())
-    summary["protocol"]["tests"] = {"C": [{"label": "C->F", "key": "7scenes/fire"}], "O": [{"label": "O->F", "key": "7scenes/fire"}]}
-    (run_dir / "summary.json").write_text(json.dumps(summary))
-    run = load_run(run_dir)
+    tests = {c: [{"label": f"{c}->F", "key": "7scenes/fire", "dataset": "7scenes", "scene": "fire"}] for c in ("C", "O")}
+    run = load_run(write_run(tmp_path / "run", rows, protocol["cells"], methods=["m1", "m2"], tests=tests))
     table = cross_scene_table(run, SceneStats(run))
     assert [(b.corner, [c.label for c in b.columns]) for b in table.blocks] == [
         ("IR", ["C→F", "AVG"]), ("RR", ["C→F", "AVG"]), ("IR", ["O→F", "AVG"]), ("RR", ["O→F", "AVG"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +14,12 @@ from typer.testing import CliRunner
 from i2pbench.cli import app
 from i2pbench.evaluate import RESULT_COLUMNS
 from i2pbench.geometry import transform
-from i2pbench.method import Method, Prediction, register_method
-from i2pbench.protocol import ProtocolError, load_protocol, shipped_protocols
-from i2pbench.runner import RunConfigError, run_benchmark
+from i2pbench.errors import ProtocolError, RunConfigError
+from i2pbench.executor import ExecutorConfig
+from i2pbench.method import METHODS, Method, Prediction
+from i2pbench.predictions import read_predictions
+from i2pbench.protocol import load_protocol, shipped_protocols
+from i2pbench.runner import run_benchmark
 from i2pbench.store import DatasetWriter
 from i2pbench.toy import toy_sample
 
@@ -70,14 +74,29 @@ def run(tmp_path, data, methods, name="run", configs=None, **proto):
     return run_benchmark(protocol, data, tmp_path / name, methods, configs or {})
 
 
+@dataclass(frozen=True)
+class CounterConfig:
+    counter: str = ""  # a file that gets one line per call (methods run in isolated worker processes)
+
+
+def count(config: CounterConfig, what: str) -> None:
+    if config.counter:
+        with open(config.counter, "a") as handle:
+            handle.write(what + "\n")
+
+
+def counted(path: Path, what: str = "predict") -> int:
+    return path.read_text().split().count(what) if path.exists() else 0
+
+
 class Counting(Method):
-    """Counts predict calls (class-wide: the local executor runs in this process); peeks or crashes on demand."""
+    """Counts predict calls in its counter file."""
 
     name = "counting"
-    calls = 0
+    Config = CounterConfig
 
     def predict(self, view, prior):
-        type(self).calls += 1
+        count(self.config, "predict")
         return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior, timings={"match": 0.125})
 
 
@@ -101,16 +120,15 @@ class Trained(Method):
     """Learns a constant from its training samples and answers the prior; counts fits and loads."""
 
     name = "trained"
+    Config = CounterConfig
     needs_training = True
-    fits: list[int] = []
-    loads = 0
 
     def fit(self, train_samples, config, workdir):
-        type(self).fits.append(len(train_samples))
+        count(self.config, f"fit:{len(train_samples)}")
         (workdir / "model.json").write_text(json.dumps({"n": len(list(train_samples)), "cell": config.cell}))
 
     def load(self, workdir):
-        type(self).loads += 1
+        count(self.config, "load")
         self.n = json.loads((workdir / "model.json").read_text())["n"]
 
     def predict(self, view, prior):
@@ -119,7 +137,7 @@ class Trained(Method):
 
 
 for cls in (Counting, Peeking, CrashOnOne, Trained):
-    register_method(cls)
+    METHODS.register(cls)
 
 
 # ---------------------------------------------------------------- metric checks through the runner
@@ -151,12 +169,11 @@ def test_identity_prior_and_the_leak_flag(tmp_path, data):
     assert (noisy.results["RMSE"] > 0.05).all()
 
 
-def test_single_pairing_is_flagged(tmp_path):
+def test_near_identity_ground_truth_is_flagged(tmp_path):
     data = write_toy(tmp_path / "single", pairing="single", identity_gt=True)
-    leaked = run(tmp_path, data, ["identity-prior"], name="zero", rotation=0.0, translation=0.0)
-    assert leaked.summary["leaking"] and any("single pairing" in r for r in leaked.summary["leak_reasons"])
     noisy = run(tmp_path, data, ["identity-prior"], name="noisy")
-    assert not noisy.summary["leaking"] and "identity GT poses" in noisy.summary["warnings"][0]
+    assert not noisy.summary["leaking"] and "within 1 deg and 1 cm of the identity" in noisy.summary["warnings"][0]
+    assert noisy.results["gt_near_identity"].all()
 
 
 # ---------------------------------------------------------------- failures are recorded, the run goes on
@@ -166,7 +183,7 @@ def test_peeking_and_crashing_methods_are_recorded(tmp_path, data):
     result = run(tmp_path, data, ["peeking", "crash-on-one", "identity-prior"])
     rows = result.results
     peek = rows[rows["method"] == "peeking"]
-    assert (peek["status"] == "method_error").all() and (peek["error_type"] == "LeakError").all()
+    assert (peek["status"] == "method_error").all() and peek["message"].str.startswith("LeakError").all()
     assert peek["message"].str.contains("T_cam_from_cloud").all() and (peek["RR"] == 0).all()
     crash = rows[rows["method"] == "crash-on-one"].set_index("sample_id")
     assert crash.loc["toy/a/seq-01/1", "message"] == "RuntimeError: boom on frame 1"
@@ -182,29 +199,31 @@ def test_peeking_and_crashing_methods_are_recorded(tmp_path, data):
 
 
 def test_resume_skips_finished_jobs(tmp_path, data):
-    Counting.calls = 0
-    first = run(tmp_path, data, ["counting"])
-    assert Counting.calls == 2 * N_TEST and first.jobs_run == 2
-    again = run(tmp_path, data, ["counting"])
-    assert Counting.calls == 2 * N_TEST and again.jobs_run == 0 and again.jobs_skipped == 2
-    pd.testing.assert_frame_equal(first.results, again.results)
+    counter = tmp_path / "calls"
+    configs = {"counting": {"counter": str(counter)}}
+    first = run(tmp_path, data, ["counting"], configs=configs)
+    assert counted(counter) == 2 * N_TEST and first.jobs_run == 2
+    again = run(tmp_path, data, ["counting"], configs=configs)
+    assert counted(counter) == 2 * N_TEST and again.jobs_run == 0 and again.jobs_skipped == 2
+    timing = [c for c in first.results.columns if c.startswith("time_") or c == "runtime_s"]
+    pd.testing.assert_frame_equal(first.results.drop(columns=timing), again.results.drop(columns=timing))
     job = first.results["job"].iloc[0]
     for f in (tmp_path / "run" / "jobs" / job).iterdir():
         f.unlink()
-    third = run(tmp_path, data, ["counting"])
-    assert third.jobs_run == 1 and Counting.calls == 3 * N_TEST
+    third = run(tmp_path, data, ["counting"], configs=configs)
+    assert third.jobs_run == 1 and counted(counter) == 3 * N_TEST
     assert (first.results["time_match_s"] == 0.125).all()
 
 
 def test_changed_config_needs_overwrite(tmp_path, data):
-    Counting.calls = 0
-    run(tmp_path, data, ["counting", "oracle"])
+    counter = {"counter": str(tmp_path / "calls")}
+    run(tmp_path, data, ["counting", "oracle"], configs={"counting": counter})
     with pytest.raises(RunConfigError, match="outlier_ratio: 0.2 -> 0.5"):
-        run(tmp_path, data, ["counting", "oracle"], configs={"oracle": {"outlier_ratio": 0.5}})
+        run(tmp_path, data, ["counting", "oracle"], configs={"counting": counter, "oracle": {"outlier_ratio": 0.5}})
     protocol = load_protocol(tmp_path / "run.toml")
-    result = run_benchmark(protocol, data, tmp_path / "run", ["counting", "oracle"], {"oracle": {"outlier_ratio": 0.5}}, overwrite=True)
+    result = run_benchmark(protocol, data, tmp_path / "run", ["counting", "oracle"], {"counting": counter, "oracle": {"outlier_ratio": 0.5}}, overwrite=True)
     assert result.jobs_run == 2 and result.jobs_skipped == 2  # only the oracle's jobs changed
-    assert Counting.calls == 2 * N_TEST
+    assert counted(tmp_path / "calls") == 2 * N_TEST
     assert len(list((tmp_path / "run" / "jobs").iterdir())) == 4  # the old oracle jobs were removed
     stored = json.loads((tmp_path / "run" / "config.json").read_text())
     assert stored["resolved"]["methods"]["oracle"]["config"]["outlier_ratio"] == 0.5
@@ -212,20 +231,20 @@ def test_changed_config_needs_overwrite(tmp_path, data):
 
 
 def test_training_runs_once_per_training_set(tmp_path, data):
-    Trained.fits.clear()
-    Trained.loads = 0
-    result = run(tmp_path, data, ["trained"])
-    assert Trained.fits == [1, 1] and result.fits_run == 2  # cells A and B train on a and b
+    log = tmp_path / "calls"
+    configs = {"trained": {"counter": str(log)}}
+    result = run(tmp_path, data, ["trained"], configs=configs)
+    assert counted(log, "fit:1") == 2 and result.fits_run == 2  # cells A and B train on a and b
     models = list((tmp_path / "run" / "models" / "trained").iterdir())
-    assert len(models) == 2 and all((m / "fit.json").exists() for m in models)
+    assert len(models) == 2 and all((m / "fit.json").exists() and (m / "model.json").exists() for m in models)
     (tmp_path / "run" / "results.parquet").unlink()
     for job in (tmp_path / "run" / "jobs").iterdir():
-        (job / "results.parquet").unlink()
-    again = run(tmp_path, data, ["trained"])
-    assert Trained.fits == [1, 1] and again.fits_skipped == 2 and Trained.loads == 4
-    done = CliRunner().invoke(app, ["train", "--protocol", str(tmp_path / "run.toml"), "--methods", "trained", "--data", str(data), "--out", str(tmp_path / "t"), "--no-progress"])
+        (job / "predictions.parquet").unlink()
+    again = run(tmp_path, data, ["trained"], configs=configs)
+    assert counted(log, "fit:1") == 2 and again.fits_skipped == 2 and counted(log, "load") == 4
+    done = CliRunner().invoke(app, ["train", "--protocol", str(tmp_path / "run.toml"), "--methods", "trained", "--data", str(data), "--out", str(tmp_path / "t"), "--set", f"trained.counter={log}", "--no-progress"])
     assert done.exit_code == 0, done.output
-    assert Trained.fits == [1, 1, 1, 1] and "2 trained" in done.output
+    assert counted(log, "fit:1") == 4 and "2 trained" in done.output
     assert len(list((tmp_path / "t" / "models" / "trained").glob("*/fit.json"))) == 2 and not (tmp_path / "t" / "results.parquet").exists()
 
 
@@ -248,17 +267,16 @@ def test_run_layout_and_prior_sweep(tmp_path, data):
     levels = summary["prior_sweep"]["identity-prior"]["A"]
     assert [(lv["rotation_deg"], lv["main"]) for lv in levels] == [(0.0, False), (10.0, True)]
     assert levels[0]["overall"]["RR"] == 1.0 and levels[1]["overall"]["RR"] < 1.0
-    pictures = sorted(p.name for p in (tmp_path / "run" / "correspondences" / "oracle").iterdir())
-    assert pictures == ["toy__a__seq-01__0.npz", "toy__a__seq-01__1.npz", "toy__b__seq-01__0.npz", "toy__b__seq-01__1.npz"]
-    with np.load(tmp_path / "run" / "correspondences" / "oracle" / pictures[0]) as npz:
-        assert npz["pixels"].shape == (oracle["n_corr"].iloc[0], 2) and str(npz["cell"]) == "B"
-    assert not (tmp_path / "run" / "correspondences" / "identity-prior").exists()  # nothing to draw
+    stored = read_predictions(tmp_path / "run" / "jobs" / oracle["job"].iloc[0] / "predictions.parquet")
+    first = oracle.iloc[0]
+    assert set(stored) == set(oracle.loc[oracle["job"] == first["job"], "sample_id"])
+    assert stored[first["sample_id"]].pixels.shape == (first["n_corr"], 2) and stored[first["sample_id"]].timings["predict"] > 0
 
 
 def test_process_executor_matches_local(tmp_path, data):
     protocol = load_protocol(protocol_file(tmp_path / "p.toml"))
     local = run_benchmark(protocol, data, tmp_path / "local", ["identity-prior", "oracle"])
-    pooled = run_benchmark(protocol, data, tmp_path / "pooled", ["identity-prior", "oracle"], executor="process", workers=2)
+    pooled = run_benchmark(protocol, data, tmp_path / "pooled", ["identity-prior", "oracle"], executor=ExecutorConfig("process", 2))
     metrics = ["method", "cell", "sample_id", "IR", "RR", "RMSE", "RRE", "RTE", "status"]
     pd.testing.assert_frame_equal(local.results[metrics], pooled.results[metrics])
 
@@ -320,16 +338,16 @@ def test_cli_run(tmp_path, data):
     assert "oracle (GT oracle)" in done.output and "LEAKING PROTOCOL" in done.output
     assert len(pd.read_parquet(tmp_path / "run" / "results.parquet")) == 2 * 2 * 2
     refused = cli.invoke(app, args + ["--max-samples", "1"])
-    assert refused.exit_code == 1 and "max_per_scene: 2 -> 1" in refused.output
+    assert refused.exit_code == 2 and "max_per_scene: 2 -> 1" in refused.output
     bad = cli.invoke(app, args + ["--set", "oracle.outliers=0.1", "--overwrite"])
-    assert bad.exit_code == 1 and "unknown key 'outliers'" in bad.output
+    assert bad.exit_code == 2 and "unknown key 'outliers'" in bad.output
 
 
 def test_expanded_test_sets_take_templated_labels(tmp_path, data):
     text = protocol_file(tmp_path / "p.toml").read_text()
     path = tmp_path / "expanded.toml"
     path.write_text(text.replace('test = [{ dataset = "toy", scene = "b", label = "A->B" }]', 'test = [{ dataset = "toy", label = "T-{n}" }, { dataset = "absent" }]'))
-    result = run_benchmark(load_protocol(path), data, tmp_path / "run", ["identity-prior"], save_correspondences=0)
+    result = run_benchmark(load_protocol(path), data, tmp_path / "run", ["identity-prior"])
     assert [t["label"] for t in result.summary["methods"]["identity-prior"]["cells"]["A"]["tests"]] == ["T-1", "T-2"]
     assert result.summary["protocol"]["missing_tests"] == [{"cell": "A", "dataset": "absent", "scene": "*", "splits": "test"}]
     path.write_text(text.replace('scene = "b", label = "A->B"', 'label = "A->B"'))

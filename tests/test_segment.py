@@ -15,7 +15,8 @@ from i2pbench.geometry import backproject, invert, make_pose, transform
 from i2pbench.imageio import encode_png
 from i2pbench.reader import read_samples
 from i2pbench.sample import Sample
-from i2pbench.segment import FusionConfig, make_annotator, make_segmenter, project_segments
+from i2pbench.errors import ConfigError, PluginError
+from i2pbench.segment import FusionConfig, annotator_factory, make_annotator, make_segmenter, project_segments
 from i2pbench.segment.base import merge_small_regions
 from i2pbench.segment.stats import segment_stats
 from i2pbench.store import DatasetWriter, read_manifest, sha256_file
@@ -197,7 +198,7 @@ def test_merge_small_regions_joins_the_longest_border_and_caps_the_count():
 
 
 def test_registry_rejects_unknown_names_and_keys_and_sam_needs_its_package(tmp_path):
-    with pytest.raises(ValueError, match="unknown segmenter 'fast'"):
+    with pytest.raises(PluginError, match="unknown segmenter 'fast'"):
         make_segmenter("fast")
     with pytest.raises(ValueError, match="scales"):
         make_segmenter("felzenszwalb", {"scales": 3})
@@ -205,7 +206,7 @@ def test_registry_rejects_unknown_names_and_keys_and_sam_needs_its_package(tmp_p
         make_annotator("slic", {"fusoin": {}})
     with pytest.raises(ValueError, match="merge_ratio"):
         FusionConfig(merge_ratio=0)
-    with pytest.raises(ImportError, match="mobile_sam"):
+    with pytest.raises(ConfigError, match="mobile_sam"):
         make_segmenter("mobile_sam", {"checkpoint": str(tmp_path / "mobile_sam.pt")})
 
 
@@ -217,7 +218,7 @@ def test_sam_adapter_with_a_randomly_initialised_model():
         pytest.skip(f"segment_anything does not import here ({exc}); it installs from PyPI but imports torchvision, which does not install beside this torch")
     import torch
 
-    from i2pbench.segment.sam import SamConfig, SamSegmenter
+    from i2pbench.segment.segmenters.sam import SamConfig, SamSegmenter
 
     with pytest.raises(FileNotFoundError, match="missing.pth"):
         SamSegmenter(SamConfig(checkpoint="missing.pth"))
@@ -272,7 +273,7 @@ def test_segment_command_rewrites_parts_in_place_with_fresh_hashes(tmp_path):
 def test_prepare_hook_and_segment_command_agree_on_synth_7scenes(tmp_path):
     """`prepare --segmenter oracle` fills the graph through the pipeline's hook; `segment --raw` reloads
     the same contributing frames from `source` and reproduces it; without --raw it says it fell back."""
-    from i2pbench.convert import get_converter
+    from i2pbench.convert import CONVERTERS
     from i2pbench.convert.config import PrepareConfig
     from i2pbench.convert.pipeline import prepare
     from i2pbench.segment.rewrite import segment_dataset
@@ -280,7 +281,7 @@ def test_prepare_hook_and_segment_command_agree_on_synth_7scenes(tmp_path):
 
     synthesize(tmp_path / "raw", "7scenes", scenes=1, frames=6, seed=0)
     config = PrepareConfig(fragment_frames=6, stride=3, segmenter="oracle")
-    prepare(get_converter("7scenes")(tmp_path / "raw"), tmp_path / "data", config, None, progress=False)
+    prepare(CONVERTERS.get("7scenes")(tmp_path / "raw"), tmp_path / "data", config, None, progress=False, annotator=annotator_factory("oracle"))
     prepared = {s.sample_id: s for s in read_samples(tmp_path / "data")}
     assert prepared and all(segment_stats(s)["mean_best_iou"] > 0.6 for s in prepared.values())
     report = segment_dataset(tmp_path / "data", "oracle", raw_root=tmp_path / "raw")
@@ -298,7 +299,7 @@ def kitti_point_ids(raw, sample: Sample, voxel: float) -> np.ndarray:
     true id)."""
     from scipy.spatial import cKDTree
 
-    from i2pbench.datasets import kitti
+    from i2pbench.datasets.kitti import converter as kitti
     from i2pbench.synth import read_oracle
 
     seq = kitti.KittiSequence.open(raw, sample.scene, "left")
@@ -327,7 +328,7 @@ def test_prepare_hook_and_segment_command_agree_on_synth_kitti(tmp_path):
     `segment --raw` reloads the same frames from `source` and reproduces it. The multi-scan 3D segments
     are at least as pure (share of the majority oracle id per segment) as those fused from the sample's
     own image alone (the former fallback), overall and on the points both label, and cover far more."""
-    from i2pbench.convert import get_converter
+    from i2pbench.convert import CONVERTERS
     from i2pbench.convert.config import PrepareConfig
     from i2pbench.convert.pipeline import prepare
     from i2pbench.segment.annotate import own_view
@@ -337,7 +338,7 @@ def test_prepare_hook_and_segment_command_agree_on_synth_kitti(tmp_path):
     raw, data, voxel, options = tmp_path / "raw", tmp_path / "data", 0.1, {"fuse_scans": 5}
     synthesize(raw, "kitti", scenes=1, frames=11, seed=5)
     config = PrepareConfig(voxel=voxel, min_overlap=0.1, stride=5, segmenter="oracle")
-    prepare(get_converter("kitti")(raw, options), data, config, None, progress=False)
+    prepare(CONVERTERS.get("kitti")(raw, options), data, config, None, progress=False, annotator=annotator_factory("oracle"))
     prepared = {s.sample_id: s for s in read_samples(data)}
     assert sorted(s.frame for s in prepared.values()) == [0, 5, 10]
     report = segment_dataset(data, "oracle", raw_root=raw)
@@ -347,7 +348,7 @@ def test_prepare_hook_and_segment_command_agree_on_synth_kitti(tmp_path):
         assert np.array_equal(sample.seg2d, before.seg2d) and np.array_equal(sample.seg3d, before.seg3d)
         assert np.array_equal(sample.edges, before.edges)
 
-    converter = get_converter("kitti")(raw, options)
+    converter = CONVERTERS.get("kitti")(raw, options)
     multi, single, multi_both, single_both, coverage = [], [], [], [], []
     for sample in prepared.values():
         frames = converter.contributing_frames(sample, config)

@@ -13,6 +13,8 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from i2pbench.config import ConfigError
+from i2pbench.errors import PluginError
+from i2pbench.executor import ExecutorConfig
 from i2pbench.geometry import backproject, invert, make_pose, pixel_index, project, transform
 from i2pbench.imageio import read_gray16, read_rgb
 from i2pbench.synth import SynthConfig, read_manifest, read_oracle, synth_config_from, synthesize
@@ -62,12 +64,12 @@ def test_refuses_to_replace_a_folder_it_did_not_make(tmp_path):
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("keep me")
-    with pytest.raises(FileExistsError, match="not made by"):
+    with pytest.raises(ConfigError, match="not made by"):
         synthesize(foreign, "7scenes", 1, 2, overwrite=True)
-    with pytest.raises(FileExistsError, match="not empty"):
+    with pytest.raises(ConfigError, match="not empty"):
         synthesize(foreign, "7scenes", 1, 2)
     assert (foreign / "notes.txt").read_text() == "keep me"
-    with pytest.raises(ValueError, match="unknown layout"):
+    with pytest.raises(PluginError, match="unknown synthetic layout"):
         synthesize(tmp_path / "x", "nyu", 1, 2)
 
 
@@ -83,7 +85,7 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, raw):
 
 def test_worker_processes_do_not_change_the_output(tmp_path):
     one = synthesize(tmp_path / "one", "tum", scenes=2, frames=2, seed=1, config=SMALL).rawdir
-    two = synthesize(tmp_path / "two", "tum", scenes=2, frames=2, seed=1, config=SMALL, workers=2).rawdir
+    two = synthesize(tmp_path / "two", "tum", scenes=2, frames=2, seed=1, config=SMALL, executor=ExecutorConfig("process", 2)).rawdir
     assert tree_digest(one) == tree_digest(two)
 
 

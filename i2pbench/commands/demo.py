@@ -27,18 +27,15 @@ def main(
 ) -> None:
     """Run the whole suite on synthetic 7-Scenes-layout data and print where the tables and figures are.
     A rerun reuses every finished stage."""
+    from ..config import from_mapping
     from ..demo import run_demo
 
-    try:
-        config = DemoConfig(
-            scenes=scenes, frames=frames, seed=seed, fragment_frames=fragment_frames, stride=stride,
-            segmenter=None if segmenter.lower() == "none" else segmenter,
-            methods=tuple(m.strip() for m in methods.split(",") if m.strip()), max_samples=max_samples, workers=workers,
-        )  # fmt: skip
-        result = run_demo(out, config, echo=typer.echo, progress=progress)
-    except (ValueError, FileExistsError, FileNotFoundError, RuntimeError) as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(1) from None
+    config = from_mapping(DemoConfig, dict(
+        scenes=scenes, frames=frames, seed=seed, fragment_frames=fragment_frames, stride=stride,
+        segmenter=None if segmenter.lower() == "none" else segmenter,
+        methods=tuple(m.strip() for m in methods.split(",") if m.strip()), max_samples=max_samples, workers=workers,
+    ), "demo options")  # fmt: skip
+    result = run_demo(out, config, echo=typer.echo, progress=progress)
     total = sum(result.seconds.values())
     typer.echo(f"\ndemo finished in {total:.0f} s ({', '.join(f'{k} {v:.0f} s' for k, v in result.seconds.items())})")
     typer.secho(f"tables:  {result.report / 'report.md'} (Markdown), {result.report / 'tables.tex'} (LaTeX), {result.report / 'tables'}/*.csv", bold=True)

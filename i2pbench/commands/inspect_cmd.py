@@ -17,17 +17,11 @@ def main(
     from tabulate import tabulate
 
     from ..dataset_stats import sample_table, scene_summary
+    from ..errors import NotFoundError
 
-    from ..reader import FormatError
-
-    try:
-        summary = scene_summary(sample_table(data, datasets=dataset or None))
-    except (FileNotFoundError, FormatError) as exc:
-        typer.secho(str(exc), fg="red", err=True)
-        raise typer.Exit(1)
+    summary = scene_summary(sample_table(data, datasets=dataset or None))
     if summary.empty:
-        typer.secho(f"{data}: no samples", fg="red", err=True)
-        raise typer.Exit(1)
+        raise NotFoundError(f"{data}: no samples")
     typer.echo(tabulate(summary, headers="keys", tablefmt="github", showindex=False, floatfmt=".3f"))
     if csv:
         summary.to_csv(csv, index=False)

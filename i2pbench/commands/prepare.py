@@ -1,74 +1,100 @@
-"""`i2pbench prepare DATASET --raw ROOT --out DATA`: convert a raw dataset into I2P samples."""
+"""`i2pbench prepare DATASET --raw ROOT --out DATA [options]`: convert a raw dataset into I2P samples.
+
+One sub-command per dataset converter (`i2pbench.convert.CONVERTERS`), built when asked for: its options
+are the fields of `PrepareConfig` (shared by every dataset), of `ExecutorConfig` and of the converter's own
+`Options` dataclass, with the help their docstrings give (`i2pbench.cli_options`). Nothing here is per
+dataset.
+"""
 
 from __future__ import annotations
 
+import inspect
 import logging
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
+from typer.core import TyperGroup
 
-from ..convert.config import PrepareConfig
+from ..cli_options import command_from_parameters, dataclass_parameters, given
+from ..executor import ExecutorConfig
+from . import domain_errors
 
-DEFAULTS = PrepareConfig()
+
+def _common(raw: Path = typer.Option(..., "--raw", help="Root of the raw dataset in its native layout."),
+            out: Path = typer.Option(..., "--out", help="Data root; samples go to OUT/<dataset>/<scene>/part-*.parquet."),
+            scenes: Optional[str] = typer.Option(None, "--scenes", help="Comma-separated scenes to convert (default: every scene found)."),
+            overwrite: bool = typer.Option(False, "--overwrite", help="Redo scenes already prepared (and allow changed parameters)."),
+            quiet: bool = typer.Option(False, "--quiet", help="No progress bars.")) -> None:  # fmt: skip
+    """The options every dataset shares besides the config dataclasses (only its signature is used)."""
 
 
-def main(
-    dataset: str = typer.Argument(..., help="Converter name: 7scenes, tum, rgbdv2, ... (see the error for the full list)."),
-    raw: Path = typer.Option(..., "--raw", help="Root of the raw dataset in its native layout."),
-    out: Path = typer.Option(..., "--out", help="Data root; samples go to OUT/<dataset>/<scene>/part-*.parquet."),
-    scenes: Optional[str] = typer.Option(None, help="Comma-separated scenes to convert (default: every scene found)."),
-    pairing: str = typer.Option(DEFAULTS.pairing, help="fragment (2D3D-MATR fused fragments) or single (own depth, GT = identity)."),
-    fragment_frames: int = typer.Option(DEFAULTS.fragment_frames, help="Depth frames fused into one fragment cloud."),
-    stride: int = typer.Option(DEFAULTS.stride, help="Every STRIDE-th frame of a sequence becomes an image sample."),
-    voxel: float = typer.Option(DEFAULTS.voxel, help="Voxel size of the cloud in metres."),
-    max_points: int = typer.Option(DEFAULTS.max_points, help="Cap on cloud points (seeded subsample)."),
-    min_overlap: float = typer.Option(DEFAULTS.min_overlap, help="Minimum fraction of cloud points visible in a paired image."),
-    max_depth: float = typer.Option(DEFAULTS.max_depth, help="Depth beyond this (m) is not fused into clouds."),
-    seed: int = typer.Option(DEFAULTS.seed, help="Seed of the point cap subsample."),
-    workers: int = typer.Option(DEFAULTS.workers, help="Worker processes."),
-    strict: bool = typer.Option(False, help="Stop at the first bad frame; its scene is not written."),
-    overwrite: bool = typer.Option(False, help="Redo scenes already prepared (and allow changed parameters)."),
-    segmenter: Optional[str] = typer.Option(None, help="Fill seg2d/seg3d/edges with this segmenter (i2pbench.segment)."),
-    cloud: Optional[str] = typer.Option(None, help="rgbdv2: fuse (default) or scene-ply (crop pc/XX.ply to the frusta)."),
-    fuse_scans: Optional[int] = typer.Option(None, help="kitti: LiDAR scans fused on each side of the image's frame (default 5)."),
-    fov_margin: Optional[float] = typer.Option(None, help="kitti: pixels the kept view extends past the stored image (default 40)."),
-    camera: Optional[str] = typer.Option(None, help="kitti: left (image_2, P2; default) or right (image_3, P3)."),
-    max_depth_scale: Optional[float] = typer.Option(None, help="kitti: scale the cloud so its farthest point is this far (off by default)."),
-    depth_scale: Optional[float] = typer.Option(None, help="rgbd-folder: depth PNG units per metre (default 1000)."),
-    split_dir: Optional[Path] = typer.Option(None, help="scannet: folder with scannetv2_{train,val,test}.txt (default: every scene is test)."),
-    option: list[str] = typer.Option([], "--option", "-O", help="Dataset option KEY=VALUE (repeatable), e.g. -O undistort=false for tum."),
-    quiet: bool = typer.Option(False, help="No progress bars."),
-) -> None:
-    """Convert a raw RGB-D dataset into I2P samples: images at 640x480 with registered depth, clouds
-    fused from fragments (or single frames), voxel-downsampled with colour, GT pose, split and overlap.
-    Bad frames are skipped, logged and counted in the manifest; finished scenes are reused on a rerun."""
+def dataset_command(name: str) -> typer.Typer:
+    """A one-command typer app `name` whose options come from the dataclasses (see the module docstring)."""
+    from ..convert import CONVERTERS, PrepareConfig
+
+    converter = CONVERTERS.get(name)
+    shared = [*inspect.signature(_common, eval_str=True).parameters.values(), *dataclass_parameters(PrepareConfig), *dataclass_parameters(ExecutorConfig)]
+    shared = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in shared]
+    own = dataclass_parameters(converter.Options)
+    clash = sorted({p.name for p in own} & {p.name for p in shared})
+    if clash:
+        raise typer.BadParameter(f"dataset {name}: option(s) {clash} of {converter.Options.__name__} clash with prepare's own options")
+    summary = (inspect.getdoc(inspect.getmodule(converter)) or name).splitlines()[0]
+    app = typer.Typer(add_completion=False)
+    app.command(
+        name,
+        help=f"{summary}\n\nConvert a raw {name} dataset into I2P samples: images at the stored size with registered depth, clouds fused "
+        "from fragments (or single frames), voxel-downsampled with colour, GT pose, split and overlap. Bad frames are skipped, logged "
+        "and counted in the manifest; finished scenes are reused on a rerun.",
+        short_help=summary,
+    )(command_from_parameters(domain_errors(lambda **values: run_prepare(name, values)), shared + own, name))
+    return app
+
+
+class PrepareGroup(TyperGroup):
+    """`prepare`: a sub-command per registered dataset converter."""
+
+    def list_commands(self, ctx) -> list[str]:
+        from ..convert import CONVERTERS
+
+        return CONVERTERS.names()
+
+    def get_command(self, ctx, name: str):
+        from ..convert import CONVERTERS
+        from ..errors import PluginError
+
+        try:
+            CONVERTERS.get(name)
+        except PluginError as exc:
+            raise typer.BadParameter(str(exc), param_hint="DATASET") from None
+        return typer.main.get_command(dataset_command(name))
+
+
+app = typer.Typer(cls=PrepareGroup, no_args_is_help=True, add_completion=False, help="Convert a raw dataset into I2P samples: `i2pbench prepare DATASET --raw RAW --out DATA` (`prepare DATASET --help` lists the dataset's options).")
+
+
+@app.callback()
+def main() -> None:
+    """Convert a raw dataset into I2P samples (one sub-command per dataset)."""
+
+
+def run_prepare(dataset: str, values: dict[str, Any]) -> None:
+    """Build the converter and the configs from the parsed options, run `prepare`, print the summary."""
     from tabulate import tabulate
 
-    from ..convert import ConfigError, ConversionError, get_converter
-    from ..convert.config import parse_options
+    from ..config import from_mapping
+    from ..convert import CONVERTERS, PrepareConfig
     from ..convert.pipeline import prepare
+    from ..segment import annotator_factory
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(message)s")
-    try:
-        config = PrepareConfig.from_dict(
-            dict(pairing=pairing, fragment_frames=fragment_frames, stride=stride, voxel=voxel, max_points=max_points,
-                 min_overlap=min_overlap, max_depth=max_depth, seed=seed, workers=workers, strict=strict, segmenter=segmenter)
-        )
-        named = dict(cloud=cloud, fuse_scans=fuse_scans, fov_margin=fov_margin, camera=camera,
-                     max_depth_scale=max_depth_scale, depth_scale=depth_scale)
-        options = parse_options(dataset, option + [f"{k}={v}" for k, v in named.items() if v is not None])
-        if split_dir is not None:
-            options["split_dir"] = str(split_dir)
-        converter = get_converter(dataset)(raw, options)
-        wanted = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else None
-        summary = prepare(converter, out, config, wanted, overwrite=overwrite, progress=not quiet)
-    except ConfigError as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(2) from None
-    except ConversionError as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(1) from None
+    cls = CONVERTERS.get(dataset)
+    config = PrepareConfig.from_dict(given(values, PrepareConfig))
+    executor = from_mapping(ExecutorConfig, given(values, ExecutorConfig), "executor options")
+    converter = cls(values["raw"], given(values, cls.Options))
+    wanted = [s.strip() for s in values["scenes"].split(",") if s.strip()] if values["scenes"] else None
+    summary = prepare(converter, values["out"], config, wanted, overwrite=values["overwrite"], progress=not values["quiet"], executor=executor, annotator=annotator_factory(config.segmenter))
     reasons = sorted(summary.skipped_total())
     rows = []
     for scene in summary.written:

@@ -7,7 +7,9 @@ from typing import Any, Optional
 
 import typer
 
-PROTOCOL_HELP = "Shipped protocol name (7scenes-cross-scene, cross-dataset, kitti-finetune, rgbdv2-standard, ablation-office, demo) or a path to a TOML file."
+PROTOCOL_HELP = "Shipped protocol name (7scenes-cross-scene, cross-dataset, kitti-finetune, rgbdv2-standard, ablation-office, demo) or a path to a TOML file (with a '/' or a .toml suffix)."
+METHODS_HELP = "Comma-separated method rows: a method name, a [variants] label of the protocol, or LABEL=METHOD{key = value, ...} (e.g. 'matr,matr-top500=matr{topk = 500}')."
+EXECUTOR_HELP = "local (in this process), process (a pool of --workers processes) or ray (Ray tasks; --address joins a cluster)."
 
 
 def parse_noise(text: str, option: str) -> tuple[float, float]:
@@ -26,35 +28,42 @@ def parse_sweep(text: str) -> list[tuple[float, float]]:
     return [parse_noise(level, "--prior-sweep") for level in text.split(";") if level.strip()]
 
 
-def load_run_inputs(protocol: str, methods: str, sets: list[str], max_samples: Optional[int], prior_noise: Optional[str], prior_sweep: Optional[str]) -> tuple[Any, list[str], dict]:
-    """The protocol with CLI overrides applied, the method names and the per-method config overrides."""
-    from ..config import ConfigError, parse_assignments
+def load_run_inputs(protocol: str, methods: str, sets: list[str] | None, max_samples: Optional[int], prior_noise: Optional[str], prior_sweep: Optional[str]) -> tuple[Any, list, dict]:
+    """The protocol with CLI overrides applied, the method rows and the per-row config overrides."""
+    from ..config import parse_assignments
+    from ..errors import ConfigError
     from ..protocol import PriorNoise, load_protocol
+    from ..runplan import parse_method_rows
 
+    proto = load_protocol(protocol)
     try:
-        proto = load_protocol(protocol)
         noise = PriorNoise(*parse_noise(prior_noise, "--prior-noise")) if prior_noise is not None else None
-        sweep = parse_sweep(prior_sweep) if prior_sweep is not None else None
-        if max_samples is not None and max_samples < 1:
-            raise ConfigError("--max-samples must be at least 1")
-        proto = proto.with_options(prior=noise, sweep=sweep, max_per_scene=max_samples)
-        overrides = parse_assignments(sets or [])
-    except (ConfigError, ValueError) as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(2) from None
-    names = [m.strip() for m in methods.split(",") if m.strip()]
-    return proto, names, overrides
+    except ValueError as exc:
+        raise ConfigError(f"--prior-noise: {exc}") from None
+    sweep = parse_sweep(prior_sweep) if prior_sweep is not None else None
+    if max_samples is not None and max_samples < 1:
+        raise ConfigError("--max-samples must be at least 1")
+    proto = proto.with_options(prior=noise, sweep=sweep, max_per_scene=max_samples)
+    return proto, parse_method_rows(methods), parse_assignments(sets or [])
+
+
+def executor_config(executor: str, workers: int, address: Optional[str]):
+    """The ExecutorConfig of the options (ConfigError naming a bad value)."""
+    from ..config import from_mapping
+    from ..executor import ExecutorConfig
+
+    return from_mapping(ExecutorConfig, {"executor": executor, "workers": workers, "address": address}, "executor options")
 
 
 def print_summary(summary: dict[str, Any]) -> None:
-    """One row per method and cell (means over the cell's test scenes), then failures and leak flags."""
+    """One row per method row and cell (means over the cell's test scenes), then failures and leak flags."""
     from tabulate import tabulate
 
-    from ..evaluate import format_cell as _fmt
+    from ..summary import format_cell as _fmt
 
     rows = []
     for method, entry in summary["methods"].items():
-        name = method + (" (GT oracle)" if entry["uses_ground_truth"] else "")
+        name = method + (" (GT oracle)" if entry["uses_ground_truth"] else "") + (" (RGB-D)" if "depth" in entry["inputs"] else "")
         for cell, block in entry["cells"].items():
             o = block["overall"]
             runtime = block["runtime"].get("runtime_s")
@@ -63,7 +72,7 @@ def print_summary(summary: dict[str, Any]) -> None:
     typer.echo(tabulate(rows, headers=headers, tablefmt="simple", disable_numparse=True))
     failures = summary["failures"]
     if failures["count"]:
-        typer.secho(f"{failures['count']} sample(s) failed inside a method (recorded as failed registrations):", fg="yellow")
+        typer.secho(f"{failures['count']} sample(s) got no answer from a method (recorded as failed registrations):", fg="yellow")
         for method, cells in failures["by_method_cell"].items():
             for cell, count in cells.items():
                 typer.echo(f"  {method} / {cell}: {count}")
@@ -79,34 +88,32 @@ def print_summary(summary: dict[str, Any]) -> None:
 
 def main(
     protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
-    methods: str = typer.Option(..., "--methods", help="Comma-separated method names, e.g. identity-prior,oracle."),
+    methods: str = typer.Option(..., "--methods", help=METHODS_HELP),
     data: Path = typer.Option(..., "--data", help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
     out: Path = typer.Option(..., "--out", help="The RUN folder (created; a rerun resumes it)."),
-    executor: str = typer.Option("local", "--executor", help="local (in this process) or process (a pool of worker processes)."),
-    workers: int = typer.Option(1, "--workers", help="Worker processes for --executor process."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of another configuration in RUN (jobs with an unchanged config hash are kept)."),
+    executor: str = typer.Option("local", "--executor", help=EXECUTOR_HELP),
+    workers: int = typer.Option(1, "--workers", help="Worker processes (process), or CPUs of the private local Ray (ray)."),
+    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (with --executor ray); outputs must live on a shared file system."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of another configuration in RUN (jobs with an unchanged key are kept)."),
     max_samples: Optional[int] = typer.Option(None, "--max-samples", help="Cap on samples per test scene (evenly spaced), for quick runs."),
     prior_noise: Optional[str] = typer.Option(None, "--prior-noise", help="Override the main pose-prior noise: ROT_DEG,TRANS_M, e.g. 10,0.2."),
     prior_sweep: Optional[str] = typer.Option(None, "--prior-sweep", help="Override the sweep levels: 'R,T;R,T;...' ('none' = no sweep)."),
-    set_: Optional[list[str]] = typer.Option(None, "--set", help="Method config value METHOD.KEY=VALUE (TOML literal; repeatable), e.g. oracle.outlier_ratio=0.5."),
-    device: str = typer.Option("cpu", "--device", help="Torch device handed to learned methods."),
-    save_correspondences: int = typer.Option(2, "--save-correspondences", help="Keep the correspondences of the first N samples of each test scene (main prior) in RUN/correspondences/ for the report's pictures."),
+    set_: Optional[list[str]] = typer.Option(None, "--set", help="Method row config value LABEL.KEY=VALUE (TOML literal; repeatable), e.g. oracle.outlier_ratio=0.5."),
+    device: str = typer.Option("cpu", "--device", help="Torch device handed to learned methods (cpu, cuda, cuda:1)."),
+    models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models); models are reused by their training key and never deleted by --overwrite."),
+    in_process: bool = typer.Option(False, "--in-process", help="Debugging: run methods in this process instead of isolated workers; every result is marked as not isolated."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Run the protocol's benchmark matrix (method x cell x test scene x prior level): train where a
-    method needs it, predict, estimate poses, score. Writes RUN/results.parquet (one row per sample),
-    RUN/summary.json (per method and cell) and RUN/config.json; finished jobs are skipped on a rerun."""
-    from ..config import ConfigError
-    from ..method import MethodError
-    from ..reader import FormatError
+    """Run the protocol's benchmark matrix (method row x cell x test scene x prior level): train where a
+    method needs it, predict (each job's raw answers stored), then score. Writes RUN/results.parquet (one
+    row per sample), RUN/summary.json (per method row and cell) and RUN/config.json; finished jobs are
+    skipped on a rerun, and a changed evaluation setting only re-scores."""
     from ..runner import run_benchmark
 
-    proto, names, overrides = load_run_inputs(protocol, methods, set_, max_samples, prior_noise, prior_sweep)
-    try:
-        result = run_benchmark(proto, data, out, names, overrides, executor=executor, workers=workers, overwrite=overwrite, device=device, progress=progress, save_correspondences=save_correspondences)
-    except (ConfigError, MethodError, FormatError, FileNotFoundError, ValueError, RuntimeError) as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(1) from None
+    proto, rows, overrides = load_run_inputs(protocol, methods, set_, max_samples, prior_noise, prior_sweep)
+    result = run_benchmark(proto, data, out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
     print_summary(result.summary)
+    for model, message in result.fits_failed.items():
+        typer.secho(f"training failed ({model}): {message}", fg="red")
     typer.echo(f"jobs: {result.jobs_run} run, {result.jobs_skipped} already done; models: {result.fits_run} trained, {result.fits_skipped} reused")
     typer.echo(f"wrote {out / 'results.parquet'}, {out / 'summary.json'} and {out / 'config.json'}")

@@ -20,10 +20,6 @@ def main(
     from ..config import parse_assignments
     from ..segment.rewrite import segment_dataset
 
-    try:
-        sections = parse_assignments(list(options or []), "--set")
-        report = segment_dataset(data, segmenter, sections, datasets=dataset or None, raw_root=raw, progress=typer.echo)
-    except (ValueError, FileNotFoundError, ImportError) as exc:
-        typer.secho(str(exc), fg="red", err=True)
-        raise typer.Exit(1)
+    sections = parse_assignments(list(options or []), "--set")
+    report = segment_dataset(data, segmenter, sections, datasets=dataset or None, raw_root=raw, progress=typer.echo)
     typer.echo(report.summary())

@@ -15,16 +15,10 @@ def main(
 ) -> None:
     """Draw the image with the cloud projected by the GT pose, coloured by depth (and the 2D/3D
     segments and their edges when the sample has them)."""
-    from ..reader import FormatError, SampleReader
+    from ..reader import SampleReader
     from ..visualize import render_sample
 
-    try:
-        sample = SampleReader(data, sample_ids=[sample_id]).get(sample_id)
-    except (FileNotFoundError, FormatError) as exc:
-        typer.secho(str(exc), fg="red", err=True)
-        raise typer.Exit(1)
-    except KeyError as exc:
-        typer.secho(str(exc.args[0]), fg="red", err=True)
-        raise typer.Exit(1)
+    sample = SampleReader(data, sample_ids=[sample_id]).get(sample_id)
+    out.parent.mkdir(parents=True, exist_ok=True)
     render_sample(sample, out, max_points=max_points)
     typer.echo(f"wrote {out}")

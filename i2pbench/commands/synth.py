@@ -16,19 +16,16 @@ def main(
     seed: int = typer.Option(0, help="Seed: the output is a pure function of layout, scenes, frames, seed and config."),
     config: Optional[Path] = typer.Option(None, help="TOML file overriding SynthConfig fields (unknown keys are errors)."),
     overwrite: bool = typer.Option(False, help="Replace RAWDIR if it is an earlier `i2pbench synth` output."),
-    workers: int = typer.Option(1, min=1, help="Render scenes in this many processes (output is identical)."),
+    executor: str = typer.Option("local", "--executor", help="local, process or ray (the output is identical)."),
+    workers: int = typer.Option(1, min=1, help="Worker processes (process) or CPUs of the private local Ray (ray)."),
 ) -> None:
     """Render procedural scenes (CPU ray casting) and write them as the named dataset's raw files, plus
     synth.json and an object-id oracle under RAWDIR/oracle/."""
-    from ..config import ConfigError
     from ..synth import synth_config_from_file, synthesize
+    from .run import executor_config
 
-    try:
-        settings = synth_config_from_file(config) if config else None
-        summary = synthesize(rawdir, layout, scenes, frames, seed, settings, overwrite, workers)
-    except (ConfigError, ValueError, FileExistsError) as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(2) from None
+    settings = synth_config_from_file(config) if config else None
+    summary = synthesize(rawdir, layout, scenes, frames, seed, settings, overwrite, executor_config(executor, workers, None))
     typer.echo(
         f"wrote {summary.files} files for {len(summary.scenes)} {summary.layout} scene(s) "
         f"({', '.join(summary.scenes)}) to {summary.rawdir} in {summary.seconds:.1f} s"

@@ -7,31 +7,32 @@ from typing import Optional
 
 import typer
 
-from .run import PROTOCOL_HELP, load_run_inputs
+from .run import EXECUTOR_HELP, METHODS_HELP, PROTOCOL_HELP, executor_config, load_run_inputs
 
 
 def main(
     protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
-    methods: str = typer.Option(..., "--methods", help="Comma-separated method names."),
+    methods: str = typer.Option(..., "--methods", help=METHODS_HELP),
     data: Path = typer.Option(..., "--data", help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
-    out: Path = typer.Option(..., "--out", help="The RUN folder; models go to RUN/models/<method>/<hash>/."),
-    executor: str = typer.Option("local", "--executor", help="local or process."),
-    workers: int = typer.Option(1, "--workers", help="Worker processes for --executor process."),
-    set_: Optional[list[str]] = typer.Option(None, "--set", help="Method config value METHOD.KEY=VALUE (repeatable)."),
+    out: Path = typer.Option(..., "--out", help="The RUN folder; models go to RUN/models/<method>/<key>/ unless --models says otherwise."),
+    executor: str = typer.Option("local", "--executor", help=EXECUTOR_HELP),
+    workers: int = typer.Option(1, "--workers", help="Worker processes (process), or CPUs of the private local Ray (ray)."),
+    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (with --executor ray)."),
+    set_: Optional[list[str]] = typer.Option(None, "--set", help="Method row config value LABEL.KEY=VALUE (repeatable)."),
     device: str = typer.Option("cpu", "--device", help="Torch device handed to the methods' fit."),
+    models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models)."),
+    in_process: bool = typer.Option(False, "--in-process", help="Debugging: train in this process instead of an isolated worker."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
     """Train the methods that need training on each protocol cell's training set (`fit`), without
-    predicting; a later `i2pbench run` with the same settings and --out reuses the models."""
-    from ..config import ConfigError
-    from ..method import MethodError
-    from ..reader import FormatError
+    predicting; a later `i2pbench run` with the same settings and model store reuses the models. An
+    interrupted training resumes from its last checkpoint."""
     from ..runner import run_benchmark
 
-    proto, names, overrides = load_run_inputs(protocol, methods, set_, None, None, None)
-    try:
-        result = run_benchmark(proto, data, out, names, overrides, executor=executor, workers=workers, device=device, fit_only=True, progress=progress)
-    except (ConfigError, MethodError, FormatError, FileNotFoundError, ValueError, RuntimeError) as exc:
-        typer.secho(f"error: {exc}", fg="red", err=True)
-        raise typer.Exit(1) from None
-    typer.echo(f"models: {result.fits_run} trained, {result.fits_skipped} already trained, under {out / 'models'}")
+    proto, rows, overrides = load_run_inputs(protocol, methods, set_, None, None, None)
+    result = run_benchmark(proto, data, out, rows, overrides, executor=executor_config(executor, workers, address), device=device, fit_only=True, progress=progress, models=models, isolated=not in_process)
+    for model, message in result.fits_failed.items():
+        typer.secho(f"training failed ({model}): {message}", fg="red")
+    typer.echo(f"models: {result.fits_run} trained, {result.fits_skipped} already trained, {len(result.fits_failed)} failed, under {models or out / 'models'}")
+    if result.fits_failed:
+        raise typer.Exit(1)

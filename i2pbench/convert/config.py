@@ -25,14 +25,17 @@ class PrepareConfig:
       the coordinates of the window's first valid camera, and every `stride`-th frame of the window whose
       overlap is at least `min_overlap` becomes an image paired with it) or `single` (the cloud is the image's
       own depth, the GT pose is the identity: a protocol must perturb the prior or the answer leaks).
+    fragment_frames: depth frames fused into one fragment cloud.
     stride: only every `stride`-th frame of a sequence becomes an image sample (fusion uses every frame).
     voxel: voxel size in metres of the downsampled cloud (colours averaged per voxel).
     max_points: cap on the cloud size, enforced by a subsample seeded from the cloud's id and `seed`.
+    min_overlap: minimum fraction of the cloud's points visible in a paired image.
     max_depth: depth beyond this (metres) is not fused into clouds (2D3D-MATR limits depth to 6 m).
-    width/height: the stored image size (images are resized to it, K updated).
-    workers: processes converting fragments (1 = in the main process).
+    width: the stored image width (images are resized to it, K updated).
+    height: the stored image height.
+    seed: seed of the point cap subsample.
     strict: stop at the first bad frame and write nothing for its scene.
-    segmenter: name of a segmenter that fills seg2d/seg3d/edges (see `i2pbench.convert.hooks`), or None.
+    segmenter: name of a segmenter that fills seg2d/seg3d/edges (see `i2pbench.convert.hooks`), or none.
     """
 
     pairing: Literal["fragment", "single"] = "fragment"
@@ -45,13 +48,12 @@ class PrepareConfig:
     width: int = 640
     height: int = 480
     seed: int = 0
-    workers: int = 1
     strict: bool = False
     segmenter: str | None = None
 
     def __post_init__(self):
         check_choice("pairing", self.pairing, PAIRINGS)
-        for name in ("fragment_frames", "stride", "max_points", "width", "height", "workers"):
+        for name in ("fragment_frames", "stride", "max_points", "width", "height"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not self.voxel > 0 or not self.max_depth > 0:
@@ -67,12 +69,11 @@ class PrepareConfig:
     def parameters(self) -> dict[str, Any]:
         """The parameters that change the written samples (stored in the manifest and part metadata).
 
-        `workers` and `strict` only change how the run goes, not what it writes, so they are left out
-        and a rerun with another worker count resumes the same dataset.
+        `strict` only changes how the run goes, not what it writes, so it is left out (as is the executor,
+        which is not part of this config): a rerun with another worker count resumes the same dataset.
         """
         values = dataclasses.asdict(self)
-        for name in ("workers", "strict"):
-            values.pop(name)
+        values.pop("strict")
         if values["pairing"] == "single":
             values.pop("fragment_frames")
         return values

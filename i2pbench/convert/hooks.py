@@ -1,8 +1,9 @@
 """The annotation hook: how `prepare --segmenter NAME` fills `seg2d`, `seg3d` and `edges`.
 
-Contract with the segmentation package (`i2pbench.segment`, issue 5):
+Contract with the segmentation package (`i2pbench.segment`), which the pipeline does not import: the
+caller hands `prepare` an annotator *factory* (`i2pbench.segment.annotator_factory(name)`, a picklable
+callable returning an `Annotator`), called once per worker process, so a model is loaded once per process:
 
-    i2pbench.segment.make_annotator(name: str) -> Annotator
     Annotator = Callable[[Sample, Sequence[ContributingFrame]], Sample]
 
 The pipeline calls `annotate(sample, contributing_frames)` in the worker process once per sample, after
@@ -16,19 +17,16 @@ A converter that builds its samples itself (`run_task`) supplies them with a met
 `contributing_frames(sample, config) -> list[ContributingFrame]` (KITTI: one frame per fused scan, with
 no depth and the scan's points as `sensor_points`); `i2pbench segment --raw` calls the same method, so
 both give the same segments. Without that method the annotator falls back to the sample's own image.
-`make_annotator` is called once per worker process, so a model is loaded once per process.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..sample import Sample
-from .base import ConversionError
 
 
 @dataclass(frozen=True)
@@ -50,17 +48,3 @@ class ContributingFrame:
 
 
 Annotator = Callable[[Sample, Sequence[ContributingFrame]], Sample]
-
-
-def load_annotator(name: str | None) -> Annotator | None:
-    """The annotator for `--segmenter NAME` from `i2pbench.segment.make_annotator`, or None for no name."""
-    if name is None:
-        return None
-    try:
-        segment = importlib.import_module("i2pbench.segment")
-    except ImportError as exc:
-        raise ConversionError(f"--segmenter {name}: the segmentation package i2pbench.segment is not available ({exc})") from None
-    factory = getattr(segment, "make_annotator", None)
-    if factory is None:
-        raise ConversionError("--segmenter: i2pbench.segment has no make_annotator(name) function")
-    return factory(name)

@@ -1,5 +1,5 @@
 """Pairing images with clouds: which frames a task loads, which camera anchors its cloud, which frames
-become image samples; and the per-frame preparation shared by all of them (checks, resize, quantised depth).
+become image samples (the per-frame preparation they share is in `loading`).
 
 - `fragment` (2D3D-MATR): consecutive windows of `fragment_frames` frames; the cloud is fused in the
   coordinates of the window's first valid camera; every `stride`-th frame of the window is an image.
@@ -10,14 +10,10 @@ A converter with another need (e.g. KITTI's window centred on the image) builds 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
-import numpy as np
-
-from ..frames import RGBDFrame
-from ..geometry import is_rigid, resize_image
-from .base import Converter, FrameError, FrameRef
 from .config import PrepareConfig
+from .records import FrameRef
 
 
 @dataclass(frozen=True)
@@ -56,72 +52,3 @@ def make_tasks(refs: list[FrameRef], config: PrepareConfig) -> list[PairingTask]
     if config.pairing == "single":
         return single_tasks(refs, config.stride)
     return fragment_tasks(refs, config.fragment_frames, config.stride)
-
-
-@dataclass
-class LoadedFrame:
-    """A frame ready for fusion and storage: `frame` is resized to the stored size (K updated), its
-    `depth_m` is exactly what the stored `depth` (uint16, `depth_scale` units per metre) decodes to."""
-
-    ref: FrameRef
-    frame: RGBDFrame
-    depth: np.ndarray | None
-    depth_scale: float
-    resize: dict | None = None
-    files: dict = field(default_factory=dict)
-
-
-def quantise_depth(depth_m: np.ndarray, depth_scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """uint16 depth (values past the uint16 range become 0 = missing) and the metres it decodes to."""
-    raw = np.round(np.nan_to_num(depth_m, nan=0.0, posinf=0.0, neginf=0.0) * depth_scale)
-    raw[(raw < 0) | (raw > 65535)] = 0
-    depth = raw.astype(np.uint16)
-    return depth, depth.astype(np.float32) / np.float32(depth_scale)
-
-
-POSE_TOLERANCE = 1e-2
-
-
-def orthonormalise(T: np.ndarray) -> np.ndarray:
-    """T with its rotation replaced by the nearest rotation matrix (SVD). Real trajectories are stored
-    with a few 1e-4 of drift from orthonormality (7-Scenes: det(R) = 0.9998), which a GT pose must not keep."""
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    out = np.array(T, np.float64)
-    out[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    out[3] = [0.0, 0.0, 0.0, 1.0]
-    return out
-
-
-def check_frame(frame: RGBDFrame, path: str | None) -> None:
-    """Generic checks of a decoded frame: a finite pose within POSE_TOLERANCE of a rigid transform,
-    depth on the colour grid."""
-    T = np.asarray(frame.T_world_cam, np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise FrameError("nonfinite_pose", frame.files.get("pose", path), "pose has non-finite values")
-    if not is_rigid(T, tol=POSE_TOLERANCE):
-        raise FrameError("bad_pose", frame.files.get("pose", path), "pose is not a rigid transform")
-    if frame.image.ndim != 3 or frame.image.shape[2] != 3:
-        raise FrameError("unreadable_image", frame.files.get("image", path), f"colour image has shape {frame.image.shape}")
-    if frame.depth_m is not None and frame.depth_m.shape != frame.image.shape[:2]:
-        raise FrameError(
-            "depth_size",
-            frame.files.get("depth", path),
-            f"depth is {frame.depth_m.shape[1]}x{frame.depth_m.shape[0]}, colour is {frame.image.shape[1]}x{frame.image.shape[0]}",
-        )
-
-
-def load_frame(converter: Converter, ref: FrameRef, config: PrepareConfig) -> LoadedFrame:
-    """Decode, check and resize one frame to the stored size (K updated); raises FrameError."""
-    frame = converter.load_frame(ref)
-    check_frame(frame, ref.path)
-    h, w = frame.image.shape[:2]
-    image, K = resize_image(frame.image, frame.K, config.width, config.height)
-    resize = None
-    if (w, h) != (config.width, config.height):
-        resize = {"from": [w, h], "to": [config.width, config.height], "K_source": np.asarray(frame.K).tolist()}
-    depth = depth_m = None
-    if frame.depth_m is not None:
-        depth_resized, _ = resize_image(frame.depth_m.astype(np.float32), frame.K, config.width, config.height, nearest=True)
-        depth, depth_m = quantise_depth(depth_resized, converter.depth_scale)
-    frame = replace(frame, image=image, depth_m=depth_m, K=K, T_world_cam=orthonormalise(frame.T_world_cam))
-    return LoadedFrame(ref, frame, depth, converter.depth_scale, resize, dict(frame.files))

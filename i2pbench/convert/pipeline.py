@@ -10,25 +10,27 @@ recorded in the manifest; under `strict` it stops the scene, which then leaves n
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
-from collections import Counter, deque
-from collections.abc import Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections import Counter
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack, closing
 from dataclasses import dataclass, field
-from itertools import islice
 from pathlib import Path
 from typing import Any
 
 
+from ..executor import ExecutorConfig, map_tasks
 from ..geometry import invert, overlap_ratio
 from ..sample import Sample, sample_to_row
 from ..store import DatasetWriter, parameters_key, read_manifest
-from .base import ConversionError, Converter, FrameError, FrameSkip
+from ..errors import ConfigError, ConversionError
+from .base import Converter
+from .records import FrameError, FrameSkip
 from .cloud import cap_points
 from .config import PrepareConfig
-from .hooks import ContributingFrame, load_annotator
-from .pairing import LoadedFrame, PairingTask, load_frame
+from .hooks import Annotator, ContributingFrame
+from .loading import LoadedFrame, load_frame
+from .pairing import PairingTask
 
 log = logging.getLogger(__name__)
 
@@ -46,10 +48,10 @@ class TaskResult:
 class TaskRunner:
     """Turns pairing tasks into samples (one per process; holds the segmenter once loaded)."""
 
-    def __init__(self, converter: Converter, config: PrepareConfig):
+    def __init__(self, converter: Converter, config: PrepareConfig, annotator: Callable[[], Annotator] | None = None):
         self.converter = converter
         self.config = config
-        self.annotate = load_annotator(config.segmenter)
+        self.annotate = None if annotator is None else annotator()
 
     def _skip(self, ref, reason: str, detail: str, path: str | None = None) -> FrameSkip:
         return FrameSkip(ref.scene, ref.sequence, ref.frame, path or ref.path, reason, detail)
@@ -157,54 +159,22 @@ class TaskRunner:
 _WORKER: TaskRunner | None = None
 
 
-def _init_worker(converter: Converter, config: PrepareConfig) -> None:
+def _init_worker(converter: Converter, config: PrepareConfig, annotator: Callable[[], Annotator] | None, in_worker: bool) -> None:
+    """Set up this process's TaskRunner (once per worker, or once in this process for `local`)."""
     global _WORKER
-    import cv2
-    from threadpoolctl import threadpool_limits
+    if in_worker:  # the workers share the cores: OpenCV threads would only contend with each other
+        import cv2
 
-    # Per-point work is (N,3)@(3,3) products: BLAS threads only contend with the other workers.
-    cv2.setNumThreads(1)
-    threadpool_limits(1)
-    _WORKER = TaskRunner(converter, config)
+        cv2.setNumThreads(1)
+    _WORKER = TaskRunner(converter, config, annotator)
 
 
 def _run_in_worker(task: PairingTask) -> TaskResult:
-    return _WORKER(task)
+    from threadpoolctl import threadpool_limits
 
-
-class TaskExecutor:
-    """Runs tasks in this process (`workers == 1`) or a process pool, yielding results in task order
-    with at most `2 * workers` tasks in flight."""
-
-    def __init__(self, converter: Converter, config: PrepareConfig):
-        self.workers = config.workers
-        self.runner = TaskRunner(converter, config) if config.workers == 1 else None
-        self.pool = None
-        if config.workers > 1:
-            context = multiprocessing.get_context("forkserver")
-            context.set_forkserver_preload(["i2pbench.convert.pipeline", "cv2"])
-            self.pool = ProcessPoolExecutor(config.workers, mp_context=context, initializer=_init_worker, initargs=(converter, config))
-
-    def map(self, tasks: Iterable[PairingTask]) -> Iterator[TaskResult]:
-        if self.pool is None:
-            from threadpoolctl import threadpool_limits
-
-            for task in tasks:
-                with threadpool_limits(1):
-                    result = self.runner(task)
-                yield result
-            return
-        todo = iter(tasks)
-        pending = deque(self.pool.submit(_run_in_worker, t) for t in islice(todo, 2 * self.workers))
-        while pending:
-            result = pending.popleft().result()
-            for task in islice(todo, 1):
-                pending.append(self.pool.submit(_run_in_worker, task))
-            yield result
-
-    def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=True)
+    # Per-point work is (N,3)@(3,3) products: BLAS threads only contend with the other workers.
+    with threadpool_limits(1):
+        return _WORKER(task)
 
 
 @dataclass
@@ -262,43 +232,62 @@ def prepare(
     scenes: Sequence[str] | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    executor: ExecutorConfig = ExecutorConfig(),
+    annotator: Callable[[], Annotator] | None = None,
 ) -> PrepareSummary:
     """Convert the converter's raw data into `out/<dataset>/`; returns what was written and skipped.
 
-    With `config.workers > 1` the workers are started by the `forkserver` method (safe with the
-    parent's threads), which imports the calling script again: call this from a script under
-    `if __name__ == "__main__":`.
+    `annotator` (required when `config.segmenter` is set: `i2pbench.segment.annotator_factory`) makes the
+    annotator that fills seg2d/seg3d/edges. The pairing tasks of every scene not done yet run on `executor`
+    (`i2pbench.executor`) in task order;
+    worker processes are spawned, which imports the calling script again: call this from a script
+    under `if __name__ == "__main__":`.
     """
     from tqdm import tqdm
 
+    if (config.segmenter is None) != (annotator is None):
+        raise ConfigError(f"segmenter {config.segmenter!r} and annotator {annotator!r}: give both (i2pbench.segment.annotator_factory(name)) or neither")
     parameters = {**config.parameters(), "options": converter.parameters()}
     chosen = select_scenes(converter.discover_scenes(), scenes, converter.raw_root)
     writer = DatasetWriter(out, converter.name, f"i2pbench.datasets:{converter.name}", converter.version, parameters, overwrite)
     check_parameters(writer.dataset_dir, parameters, overwrite)
     summary = PrepareSummary(writer.dataset_dir)
-    executor = TaskExecutor(converter, config)
-    try:
-        for scene in chosen:
-            if writer.is_done(scene):
-                log.info("%s: already prepared with these parameters; skipped (use --overwrite to redo)", scene)
-                summary.reused.append(scene)
-                continue
-            tasks = [t for seq in converter.scene_sequences(scene) for t in converter.make_tasks(converter.frame_refs(scene, seq), config)]
-            seen: set[tuple] = set()
-            with writer.scene(scene) as sw, tqdm(total=sum(len(t.refs) for t in tasks), desc=scene, unit="frame", disable=not progress) as bar:
-                for result in executor.map(tasks):
-                    for skip in result.skips:
-                        if config.strict and skip.bad_input:
-                            raise ConversionError(f"--strict: {skip.message()}")
-                        if (skip.sequence, skip.frame, skip.reason) not in seen:
-                            seen.add((skip.sequence, skip.frame, skip.reason))
-                            sw.skip(f"{skip.sequence}/{skip.frame}", skip.path, skip.reason, skip.detail)
-                    for row in result.rows:
-                        sw.add_row(row)
-                    bar.update(result.frames)
-                    bar.set_postfix(samples=sw.count, skipped=len(sw.skipped))
+    todo = []
+    for scene in chosen:
+        if writer.is_done(scene):
+            log.info("%s: already prepared with these parameters; skipped (use --overwrite to redo)", scene)
+            summary.reused.append(scene)
+        else:
+            todo += [t for seq in converter.scene_sequences(scene) for t in converter.make_tasks(converter.frame_refs(scene, seq), config)]
+    outcomes = map_tasks(_run_in_worker, todo, executor, setup=_init_worker, setup_args=(converter, config, annotator, executor.executor != "local"), ordered=True)
+    remaining = Counter(t.refs[0].scene for t in todo)
+    frames = Counter()
+    for t in todo:
+        frames[t.refs[0].scene] += len(t.refs)
+    current = None  # the scene being written (its tasks come in order)
+    with closing(outcomes), ExitStack() as scene_stack:
+        for outcome in outcomes:
+            scene = outcome.item.refs[0].scene
+            if current is None:  # the first task of a scene opens it
+                current = scene
+                sw = scene_stack.enter_context(writer.scene(scene))
+                bar = scene_stack.enter_context(tqdm(total=frames[scene], desc=scene, unit="frame", disable=not progress))
+                seen: set[tuple] = set()
+            result = outcome.result()
+            for skip in result.skips:
+                if config.strict and skip.bad_input:
+                    raise ConversionError(f"--strict: {skip.message()}")
+                if (skip.sequence, skip.frame, skip.reason) not in seen:
+                    seen.add((skip.sequence, skip.frame, skip.reason))
+                    sw.skip(f"{skip.sequence}/{skip.frame}", skip.path, skip.reason, skip.detail)
+            for row in result.rows:
+                sw.add_row(row)
+            bar.update(result.frames)
+            bar.set_postfix(samples=sw.count, skipped=len(sw.skipped))
+            remaining[scene] -= 1
+            if remaining[scene] == 0:  # its last task: commit the scene before any other work
+                scene_stack.close()
+                current = None
                 summary.written[scene] = Counter(sw.splits)
                 summary.skipped[scene] = Counter(s["reason"] for s in sw.skipped)
-    finally:
-        executor.close()
     return summary

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from .. import imageio
 from ..geometry import make_pose
-from .base import FrameError
+from .records import FrameError
 
 JPEG_END = b"\xff\xd9"
 

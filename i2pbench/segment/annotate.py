@@ -11,6 +11,7 @@ fragment's frames and cloud are shared by all the images paired with it.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
@@ -21,6 +22,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..config import from_mapping
+from ..errors import ConfigError
 from ..convert.hooks import ContributingFrame
 from ..geometry import invert
 from ..sample import Sample
@@ -146,6 +148,15 @@ class Annotator:
         return sample
 
 
+def annotator_factory(segmenter: str | None, options: Mapping[str, Any] | None = None) -> Callable[[], Annotator] | None:
+    """What `prepare` needs to segment (None for no segmenter): a picklable callable making the annotator
+    in each worker process. The segmenter name and options are checked here, before any work."""
+    if segmenter is None:
+        return None
+    make_annotator(segmenter, options)
+    return functools.partial(make_annotator, segmenter, options)
+
+
 def make_annotator(segmenter: str, options: Mapping[str, Any] | None = None) -> Annotator:
     """An Annotator from a segmenter name and options with optional sections `segmenter`, `fusion` and
     `edges` (each a dict of that config's fields; an unknown section or key, or a value of the wrong type,
@@ -153,7 +164,7 @@ def make_annotator(segmenter: str, options: Mapping[str, Any] | None = None) -> 
     options = dict(options or {})
     unknown = sorted(set(options) - {"segmenter", "fusion", "edges"})
     if unknown:
-        raise ValueError(f"unknown annotator option section(s) {unknown}; known: ['edges', 'fusion', 'segmenter']")
+        raise ConfigError(f"unknown annotator option section(s) {unknown}; known: ['edges', 'fusion', 'segmenter']")
     fusion = from_mapping(FusionConfig, options.get("fusion"), "fusion options")
     edges = from_mapping(EdgeConfig, options.get("edges"), "edges options")
     return Annotator(make_segmenter(segmenter, options.get("segmenter")), fusion, edges)

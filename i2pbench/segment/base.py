@@ -17,9 +17,7 @@ import numpy as np
 from skimage.segmentation import relabel_sequential
 
 from ..config import from_mapping
-
-REGISTRY: dict[str, type["Segmenter"]] = {}
-
+from ..registry import Registry
 
 class Segmenter(ABC):
     """Base class: subclasses set `name` and `Config` (a dataclass) and implement `_segment`."""
@@ -49,17 +47,12 @@ class Segmenter(ABC):
         """Labels (any non-negative integers, 0 = none) of the image's pixels."""
 
 
-def register(cls: type[Segmenter]) -> type[Segmenter]:
-    """Class decorator adding a segmenter to the name registry."""
-    REGISTRY[cls.name] = cls
-    return cls
+SEGMENTERS: Registry[type[Segmenter]] = Registry("segmenter", Segmenter, "i2pbench.segment.segmenters", "i2pbench.segmenters")
 
 
 def make_segmenter(name: str, options: dict[str, Any] | None = None) -> Segmenter:
     """The segmenter registered under `name`, configured by `options` (strict keys)."""
-    if name not in REGISTRY:
-        raise ValueError(f"unknown segmenter {name!r}; known: {sorted(REGISTRY)}")
-    return REGISTRY[name].from_options(options)
+    return SEGMENTERS.get(name).from_options(options)
 
 
 def merge_small_regions(labels: np.ndarray, min_area: int, max_regions: int) -> np.ndarray:

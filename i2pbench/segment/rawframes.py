@@ -16,7 +16,10 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from ..convert.base import CONVERTERS
+from ..convert.config import PrepareConfig
 from ..convert.hooks import ContributingFrame
+from ..convert.loading import load_frame
 from ..geometry import invert
 from ..sample import Sample
 
@@ -25,12 +28,9 @@ class RawFrames:
     """Loads the contributing frames of samples of one dataset from its raw root."""
 
     def __init__(self, dataset: str, raw_root: str | Path, parameters: dict[str, Any], capacity: int = 64):
-        from ..convert.base import get_converter
-        from ..convert.config import PrepareConfig
-
         known = {f.name for f in fields(PrepareConfig)}
         self.config = PrepareConfig(**{k: v for k, v in parameters.items() if k in known})
-        self.converter = get_converter(dataset)(raw_root, parameters.get("options") or {})
+        self.converter = CONVERTERS.get(dataset)(raw_root, parameters.get("options") or {})
         self._refs: dict[tuple[str, str], dict] = {}
         self._loaded: OrderedDict = OrderedDict()
         self.capacity = capacity
@@ -44,8 +44,6 @@ class RawFrames:
         return ref
 
     def _load(self, scene: str, sequence: str, frame: int):
-        from ..convert.pairing import load_frame
-
         key = (scene, sequence, frame)
         if key not in self._loaded:
             self._loaded[key] = load_frame(self.converter, self._ref(scene, sequence, frame), self.config)

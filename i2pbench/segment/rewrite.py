@@ -20,10 +20,13 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
+from ..convert.records import FrameError
+from ..errors import ConversionError, NotFoundError
 from ..reader import decode_batch, find_parts, part_metadata
 from ..sample import Sample
 from ..store import MANIFEST, PartWriter, read_manifest, sha256_file, write_json_atomic
 from .annotate import Annotator, make_annotator, own_view
+from .rawframes import RawFrames
 
 
 @dataclass
@@ -56,9 +59,6 @@ def _raw_frames(dataset_dir: Path, raw_root: Path | None):
     manifest = read_manifest(dataset_dir)
     if manifest is None or "parameters" not in manifest:
         return None, f"{dataset_dir / MANIFEST} has no parameters to reload raw frames with"
-    from ..convert.base import ConversionError
-    from .rawframes import RawFrames
-
     try:
         return RawFrames(dataset_dir.name, raw_root, manifest["parameters"]), ""
     except (ConversionError, ValueError, TypeError) as exc:
@@ -66,8 +66,6 @@ def _raw_frames(dataset_dir: Path, raw_root: Path | None):
 
 
 def _frames_of(sample: Sample, raw_frames, fallback_reason: str, report: SegmentReport, raw_root: Path | None) -> list:
-    from ..convert.base import ConversionError, FrameError
-
     if raw_frames is not None:
         try:
             frames = raw_frames.contributing(sample)
@@ -117,7 +115,7 @@ def segment_dataset(
     report = SegmentReport(segmenter)
     parts = find_parts(root, datasets)
     if not parts:
-        raise FileNotFoundError(f"{root}: no parts found")
+        raise NotFoundError(f"{root}: no parts found")
     raw = None if raw_root is None else Path(raw_root)
     loaders: dict[Path, tuple] = {}
     for part in parts:

@@ -10,7 +10,9 @@ from __future__ import annotations
 import numpy as np
 from skimage.segmentation import find_boundaries
 
+from ..geometry import projected_cloud
 from ..sample import Sample
+from .stats import segment_stats
 
 UNMATCHED = np.array([128, 128, 128], np.uint8)
 
@@ -55,8 +57,6 @@ def draw_graph(ax, sample: Sample, max_points: int = 50000, draw_edges: bool = T
     the best-matching 2D segment of their 3D segment (grey: no edge), and, with `draw_edges`, a line from
     each 3D segment's projected centre to the centre of every 2D segment it shares an edge of IoU >=
     `min_edge_iou` with (width by IoU)."""
-    from ..visualize import projected_cloud
-    from .stats import segment_stats
 
     seg2d, seg3d, edges = sample.seg2d, sample.seg3d, sample.edges
     ax.imshow(overlay_segments(sample.image, seg2d))

@@ -21,21 +21,20 @@ leaves a partial RAWDIR.
 
 from __future__ import annotations
 
-import importlib
 import json
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from ..config import to_mapping
+from ..errors import ConfigError
+from ..executor import ExecutorConfig, map_tasks
 from .config import SynthConfig, synth_config_from, synth_config_from_file
+from .layout import LAYOUTS, SynthLayout
 from .oracle import MANIFEST, ORACLE_DIR, find_rawdir, oracle_path, read_manifest, read_oracle
 
-LAYOUTS = {"7scenes": "sevenscenes", "tum": "tum", "rgbdv2": "rgbdv2", "scannet": "scannet", "kitti": "kitti"}  # layout -> writer module
 GENERATOR_VERSION = 1
 
 
@@ -58,36 +57,31 @@ def synthesize(
     seed: int = 0,
     config: SynthConfig | None = None,
     overwrite: bool = False,
-    workers: int = 1,
+    executor: ExecutorConfig = ExecutorConfig(),
 ) -> SynthSummary:
     """Write `scenes` synthetic scenes of `frames` frames each in the native `layout` under `rawdir`.
 
     An existing non-empty `rawdir` is an error unless `overwrite` is set and it holds a synth.json
-    (only folders this generator made are ever deleted). `workers` > 1 renders scenes in that many
-    processes (each scene has its own seeded generator, so the output does not depend on it).
+    (only folders this generator made are ever deleted). Scenes render on `executor` (each scene has its
+    own seeded generator, so the output does not depend on the back end or the worker count).
     """
-    if layout not in LAYOUTS:
-        raise ValueError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
+    LAYOUTS.get(layout)  # PluginError listing the known layouts
     if scenes < 1 or frames < 2:
-        raise ValueError(f"need at least 1 scene and 2 frames (got scenes={scenes}, frames={frames})")
+        raise ConfigError(f"need at least 1 scene and 2 frames (got scenes={scenes}, frames={frames})")
     config = config or SynthConfig()
     rawdir = Path(rawdir)
     if rawdir.exists() and any(rawdir.iterdir()):
         if not overwrite:
-            raise FileExistsError(f"{rawdir}: exists and is not empty (use --overwrite to replace a synth folder)")
+            raise ConfigError(f"{rawdir}: exists and is not empty (use --overwrite to replace a synth folder)")
         if not (rawdir / MANIFEST).is_file():
-            raise FileExistsError(f"{rawdir}: not made by `i2pbench synth` (no {MANIFEST}); refusing to delete it")
+            raise ConfigError(f"{rawdir}: not made by `i2pbench synth` (no {MANIFEST}); refusing to delete it")
     start = time.perf_counter()
     partial = rawdir.with_name(f".{rawdir.name}.partial")
     if partial.exists():
         shutil.rmtree(partial)
     partial.mkdir(parents=True)
     jobs = [(partial, layout, index, frames, seed, config) for index in range(scenes)]
-    if workers > 1 and scenes > 1:
-        with ProcessPoolExecutor(min(workers, scenes)) as pool:
-            records = list(pool.map(_write_scene, *zip(*jobs)))
-    else:
-        records = [_write_scene(*job) for job in jobs]
+    records = [outcome.result() for outcome in map_tasks(_write_scene, jobs, executor, ordered=True)]
     manifest = {
         "generator": "i2pbench.synth",
         "version": GENERATOR_VERSION,
@@ -106,16 +100,17 @@ def synthesize(
     return SynthSummary(rawdir, layout, [r["name"] for r in records], files, time.perf_counter() - start)
 
 
-def _write_scene(rawdir: Path, layout: str, index: int, frames: int, seed: int, config: SynthConfig) -> dict:
+def _write_scene(job: tuple[Path, str, int, int, int, SynthConfig]) -> dict:
     """Render scene `index` of a layout with its own generator seeded by (seed, index, layout)."""
-    write_scene = importlib.import_module(f".{LAYOUTS[layout]}", __name__).write_scene
-    rng = np.random.default_rng([seed, index, list(LAYOUTS).index(layout)])
-    return write_scene(rawdir, index, frames, rng, config)
+    rawdir, layout, index, frames, seed, config = job
+    cls = LAYOUTS.get(layout)
+    return cls().write_scene(rawdir, index, frames, cls.scene_rng(seed, index), config)
 
 
 __all__ = [
     "LAYOUTS",
     "SynthConfig",
+    "SynthLayout",
     "SynthSummary",
     "find_rawdir",
     "oracle_path",

@@ -71,7 +71,7 @@ class SynthConfig:
         }
         failed = [name for name, ok in checks.items() if not ok]
         if failed:
-            raise ValueError("invalid synth config: " + "; ".join(failed))
+            raise ConfigError("invalid synth config: " + "; ".join(failed))
 
 
 def synth_config_from(mapping: Mapping[str, Any] | None, where: str = "synth config") -> SynthConfig:

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..errors import NotFoundError
 from ..imageio import encode_png, read_gray16
 
 ORACLE_DIR = "oracle"
@@ -36,7 +37,7 @@ def find_rawdir(native_file: str | Path) -> Path:
     for parent in path.parents:
         if (parent / MANIFEST).is_file():
             return parent
-    raise FileNotFoundError(f"{native_file}: not inside a synthetic raw folder (no {MANIFEST} in any parent)")
+    raise NotFoundError(f"{native_file}: not inside a synthetic raw folder (no {MANIFEST} in any parent)")
 
 
 def read_oracle(native_file: str | Path) -> np.ndarray:
@@ -44,7 +45,7 @@ def read_oracle(native_file: str | Path) -> np.ndarray:
     rawdir = find_rawdir(native_file)
     path = oracle_path(rawdir, Path(native_file).resolve().relative_to(rawdir))
     if not path.is_file():
-        raise FileNotFoundError(f"{native_file}: no oracle file {path}")
+        raise NotFoundError(f"{native_file}: no oracle file {path}")
     return np.load(path) if path.suffix == ".npy" else read_gray16(path)
 
 

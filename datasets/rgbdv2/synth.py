@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..geometry import backproject, invert, transform
-from .config import SynthConfig
-from .oracle import write_image_ids, write_png, write_point_ids, write_text
-from .render import PinholeCamera, drop_depth_edges, encode_depth, render_view
-from .scene import build_room
-from .trajectories import HandheldPath
+from i2pbench.geometry import backproject, invert, transform
+from i2pbench.synth.config import SynthConfig
+from i2pbench.synth.layout import SynthLayout
+from i2pbench.synth.oracle import write_image_ids, write_png, write_point_ids, write_text
+from i2pbench.synth.render import PinholeCamera, drop_depth_edges, encode_depth, render_view
+from i2pbench.synth.scene import build_room
+from i2pbench.synth.trajectories import HandheldPath
 
 CAMERA = PinholeCamera(570.3, 570.3, 320.0, 240.0, 640, 480)
 DEPTH_SCALE = 10000.0
@@ -92,3 +93,11 @@ def write_scene(rawdir: Path, index: int, frames: int, rng: np.random.Generator,
         "objects": scene.describe(),
     }
 
+
+class RgbdV2Layout(SynthLayout):
+    """Synthetic RGB-D Scenes v2 raw data (`i2pbench synth --layout rgbdv2`): see the module docstring."""
+
+    name = "rgbdv2"
+
+    seed_code = 2
+    write_scene = staticmethod(write_scene)

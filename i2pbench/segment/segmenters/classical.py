@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from skimage.segmentation import felzenszwalb, slic
 
-from .base import Segmenter, merge_small_regions, register, resize_labels
+from ..base import Segmenter, merge_small_regions, resize_labels
 
 
 def _shrink(image: np.ndarray, downscale: int) -> np.ndarray:
@@ -73,7 +73,6 @@ class FelzenszwalbConfig(CleanupConfig):
     min_size: int = 50
 
 
-@register
 class FelzenszwalbSegmenter(Segmenter):
     """Graph-based segmentation (Felzenszwalb and Huttenlocher) with region clean-up."""
 
@@ -104,7 +103,6 @@ class SlicConfig(CleanupConfig):
     min_size_factor: float = 0.5
 
 
-@register
 class SlicSegmenter(Segmenter):
     """SLIC superpixels with region clean-up."""
 

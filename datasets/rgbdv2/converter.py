@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from i2pbench.config import check_choice
-from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, register
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.cloud import in_frustum, voxel_downsample
 from i2pbench.convert.config import PrepareConfig
 from i2pbench.convert.rawio import parse_numbers, pose_from_quaternion, read_colour, read_depth
@@ -68,7 +68,6 @@ class RgbdV2Options:
         check_choice("rgbdv2 option cloud", self.cloud, CLOUD_SOURCES)
 
 
-@register
 class RgbdScenesV2(Converter):
     name = "rgbdv2"
     depth_scale = 10000.0

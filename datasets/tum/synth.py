@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .config import SynthConfig
-from .oracle import write_image_ids, write_png, write_text
-from .render import PinholeCamera, drop_depth_edges, encode_depth, render_view
-from .scene import build_room
-from .trajectories import HandheldPath
+from i2pbench.synth.config import SynthConfig
+from i2pbench.synth.layout import SynthLayout
+from i2pbench.synth.oracle import write_image_ids, write_png, write_text
+from i2pbench.synth.render import PinholeCamera, drop_depth_edges, encode_depth, render_view
+from i2pbench.synth.scene import build_room
+from i2pbench.synth.trajectories import HandheldPath
 
 # The published TUM calibrations: fr1 and fr2 images carry lens distortion (k1 k2 p1 p2 k3), fr3 none.
 CAMERAS = {
@@ -93,3 +94,12 @@ def write_scene(rawdir: Path, index: int, frames: int, rng: np.random.Generator,
         "distortion": list(camera.distortion) if camera.distortion else None,
         "objects": scene.describe(),
     }
+
+
+class TumLayout(SynthLayout):
+    """Synthetic TUM RGB-D raw data (`i2pbench synth --layout tum`): see the module docstring."""
+
+    name = "tum"
+
+    seed_code = 1
+    write_scene = staticmethod(write_scene)

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .base import Segmenter, merge_small_regions, register
+from ...errors import ConfigError, NotFoundError
+from ..base import Segmenter, merge_small_regions
 
 
 @dataclass(frozen=True)
@@ -58,11 +59,11 @@ class _AutomaticMaskSegmenter(Segmenter):
         module = self._import()
         if model is None:
             if not c.checkpoint:
-                raise ValueError(f"{self.name}: set `checkpoint` to a local weights file (nothing is downloaded)")
+                raise ConfigError(f"{self.name}: set `checkpoint` to a local weights file (nothing is downloaded)")
             if not Path(c.checkpoint).is_file():
-                raise FileNotFoundError(f"{self.name}: checkpoint {c.checkpoint} does not exist")
+                raise NotFoundError(f"{self.name}: checkpoint {c.checkpoint} does not exist")
             if c.model_type not in module.sam_model_registry:
-                raise ValueError(f"{self.name}: model_type {c.model_type!r} unknown; known: {sorted(module.sam_model_registry)}")
+                raise ConfigError(f"{self.name}: model_type {c.model_type!r} unknown; known: {sorted(module.sam_model_registry)}")
             model = module.sam_model_registry[c.model_type](checkpoint=c.checkpoint)
         model.to(device=c.device).eval()
         self.generator = module.SamAutomaticMaskGenerator(
@@ -76,7 +77,7 @@ class _AutomaticMaskSegmenter(Segmenter):
         try:
             return importlib.import_module(self.package)
         except ImportError as exc:
-            raise ImportError(f"{self.name}: cannot import {self.package} ({exc}); install it with `pip install {self.pip_name}` (it also needs torchvision)") from exc
+            raise ConfigError(f"{self.name}: cannot import {self.package} ({exc}); install it with `pip install {self.pip_name}` (it also needs torchvision)") from exc
 
     def _segment(self, image: np.ndarray, files: Mapping[str, str]) -> np.ndarray:
         import torch
@@ -87,7 +88,6 @@ class _AutomaticMaskSegmenter(Segmenter):
         return merge_small_regions(labels, self.config.min_area, self.config.max_regions)
 
 
-@register
 class SamSegmenter(_AutomaticMaskSegmenter):
     """Segment Anything (ViT-H/L/B)."""
 
@@ -104,7 +104,6 @@ class MobileSamConfig(SamConfig):
     model_type: str = "vit_t"
 
 
-@register
 class MobileSamSegmenter(_AutomaticMaskSegmenter):
     """MobileSAM (TinyViT encoder, SAM's decoder)."""
 

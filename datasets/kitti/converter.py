@@ -34,7 +34,7 @@ import numpy as np
 
 from i2pbench import geometry
 from i2pbench.config import ConfigError
-from i2pbench.convert.base import Converter, ConversionError, FrameError, FrameRef, FrameSkip, register
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, FrameSkip
 from i2pbench.convert.cloud import cap_points, voxel_downsample
 from i2pbench.convert.config import PrepareConfig
 from i2pbench.convert.hooks import ContributingFrame
@@ -123,7 +123,7 @@ def read_scan(path: str | os.PathLike) -> np.ndarray:
 def split_of(sequence: str, scheme: str) -> str:
     """The split of a sequence number under a split scheme (sequences outside it: "test")."""
     if scheme not in SPLIT_SCHEMES:
-        raise KeyError(f"unknown KITTI split scheme {scheme!r}; choose from {sorted(SPLIT_SCHEMES)}")
+        raise ConfigError(f"unknown KITTI split scheme {scheme!r}; choose from {sorted(SPLIT_SCHEMES)}")
     if not sequence.isdigit():
         return "test"
     number = int(sequence)
@@ -162,7 +162,7 @@ class KittiSequence:
     @classmethod
     def open(cls, raw: str | os.PathLike, name: str, camera: str = "left") -> "KittiSequence":
         if camera not in CAMERAS:
-            raise KeyError(f"unknown KITTI camera {camera!r}; choose from {sorted(CAMERAS)}")
+            raise ConfigError(f"unknown KITTI camera {camera!r}; choose from {sorted(CAMERAS)}")
         base = dataset_root(raw)
         pose_file = base / "poses" / f"{name}.txt"
         if not pose_file.is_file():
@@ -413,7 +413,6 @@ def build_sample(cache: FrameCache, frame: int, neighbours: list[int], options: 
     )
 
 
-@register
 class KittiConverter(Converter):
     """KITTI odometry sequences with ground truth; one sample per (every `stride`-th) frame, whose cloud
     is fused from the LiDAR scans around it (see the module docstring)."""

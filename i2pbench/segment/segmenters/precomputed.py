@@ -15,14 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import crop_pad
-from ..imageio import read_gray16
-from .base import Segmenter, register, resize_labels
+from ...errors import ConfigError, NotFoundError
+from ...geometry import crop_pad
+from ...imageio import read_gray16
+from ...synth.oracle import read_oracle
+from ..base import Segmenter, resize_labels
 
 
 def _role_path(name: str, files: Mapping[str, str], role: str) -> Path:
     if role not in files:
-        raise ValueError(f"{name}: the frame carries no '{role}' file (it has {sorted(files)}); this segmenter needs the raw files (for a prepared dataset: i2pbench segment --raw ROOT)")
+        raise ConfigError(f"{name}: the frame carries no '{role}' file (it has {sorted(files)}); this segmenter needs the raw files (for a prepared dataset: i2pbench segment --raw ROOT)")
     return Path(files[role])
 
 
@@ -36,7 +38,7 @@ def fit_labels(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 def _read_labels(name: str, path: Path, shape: tuple[int, int]) -> np.ndarray:
     if not path.is_file():
-        raise FileNotFoundError(f"{name}: label file {path} does not exist")
+        raise NotFoundError(f"{name}: label file {path} does not exist")
     return fit_labels(read_gray16(path), shape)
 
 
@@ -51,7 +53,6 @@ class MasksConfig:
     role: str = "image"
 
 
-@register
 class MasksSegmenter(Segmenter):
     """Precomputed label PNGs (e.g. SAM or FastSAM output saved per frame)."""
 
@@ -75,7 +76,6 @@ class OracleConfig:
     role: str = "image"
 
 
-@register
 class OracleSegmenter(Segmenter):
     """The renderer's object ids as segments (synth data only)."""
 
@@ -83,6 +83,4 @@ class OracleSegmenter(Segmenter):
     Config = OracleConfig
 
     def _segment(self, image: np.ndarray, files: Mapping[str, str]) -> np.ndarray:
-        from ..synth import read_oracle
-
         return fit_labels(read_oracle(_role_path(self.name, files, self.config.role)), image.shape[:2])

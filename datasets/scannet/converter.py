@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from i2pbench.config import check_choice
-from i2pbench.convert.base import Converter, ConversionError, FrameError, FrameRef, register
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import read_colour, read_depth, read_matrix
 from i2pbench.convert.registration import register_depth
 from i2pbench.frames import RGBDFrame
@@ -93,7 +93,6 @@ def register_to_colour(depth_m: np.ndarray, image: np.ndarray, calib: Calibratio
     return small, depth, K, resize
 
 
-@register
 class ScanNetConverter(Converter):
     """ScanNet v2 scenes (exports or .sens) as RGB-D sequences; see the module docstring."""
 

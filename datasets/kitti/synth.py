@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..geometry import invert, make_pose
-from .config import SynthConfig
-from .oracle import write_bytes, write_image_ids, write_png, write_point_ids, write_text
-from .render import PinholeCamera, render_view, scan_lidar
-from .scene import build_street
-from .trajectories import DrivingPath
+from i2pbench.geometry import invert, make_pose
+from i2pbench.synth.config import SynthConfig
+from i2pbench.synth.layout import SynthLayout
+from i2pbench.synth.oracle import write_bytes, write_image_ids, write_png, write_point_ids, write_text
+from i2pbench.synth.render import PinholeCamera, render_view, scan_lidar
+from i2pbench.synth.scene import build_street
+from i2pbench.synth.trajectories import DrivingPath
 
 CAMERA = PinholeCamera(718.856, 718.856, 607.1928, 185.2157, 1241, 376)
 # Offsets t_i of the rectified cameras from cam0 (P_i = K [I | t_i]): cam1 grey right, cam2/cam3 colour.
@@ -89,3 +90,12 @@ def write_scene(rawdir: Path, index: int, frames: int, rng: np.random.Generator,
         "T_native_from_world": invert(world_from_cam0_first).tolist(),
         "objects": scene.describe(),
     }
+
+
+class KittiLayout(SynthLayout):
+    """Synthetic KITTI odometry raw data (`i2pbench synth --layout kitti`): see the module docstring."""
+
+    name = "kitti"
+
+    seed_code = 4
+    write_scene = staticmethod(write_scene)

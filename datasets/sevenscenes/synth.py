@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import SynthConfig
-from .oracle import write_image_ids, write_png, write_text
-from .render import PinholeCamera, drop_depth_edges, encode_depth, render_view
-from .scene import build_room
-from .trajectories import HandheldPath
+from i2pbench.synth.config import SynthConfig
+from i2pbench.synth.layout import SynthLayout
+from i2pbench.synth.oracle import write_image_ids, write_png, write_text
+from i2pbench.synth.render import PinholeCamera, drop_depth_edges, encode_depth, render_view
+from i2pbench.synth.scene import build_room
+from i2pbench.synth.trajectories import HandheldPath
 
 COLOUR_CAMERA = PinholeCamera(525.0, 525.0, 320.0, 240.0, 640, 480)
 DEPTH_CAMERA = PinholeCamera(585.0, 585.0, 320.0, 240.0, 640, 480)
@@ -75,3 +76,12 @@ def write_scene(rawdir: Path, index: int, frames: int, rng: np.random.Generator,
         "intrinsics": {"color": COLOUR_CAMERA.K.tolist(), "depth": DEPTH_CAMERA.K.tolist()},
         "objects": scene.describe(),
     }
+
+
+class SevenScenesLayout(SynthLayout):
+    """Synthetic 7-Scenes raw data (`i2pbench synth --layout 7scenes`): see the module docstring."""
+
+    name = "7scenes"
+
+    seed_code = 0
+    write_scene = staticmethod(write_scene)

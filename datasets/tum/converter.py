@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from i2pbench.config import check_choice
-from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, register
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import pose_from_quaternion, read_colour, read_depth
 from i2pbench.format import SPLITS
 from i2pbench.frames import RGBDFrame
@@ -113,7 +113,6 @@ class TumOptions:
         check_choice("tum option split", self.split, SPLITS)
 
 
-@register
 class TUM(Converter):
     name = "tum"
     depth_scale = 5000.0

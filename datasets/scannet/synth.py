@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import SynthConfig
-from .oracle import write_image_ids, write_jpeg, write_png, write_text
-from .render import PinholeCamera, drop_depth_edges, encode_depth, render_view
-from .scene import build_room
-from .trajectories import HandheldPath
+from i2pbench.synth.config import SynthConfig
+from i2pbench.synth.layout import SynthLayout
+from i2pbench.synth.oracle import write_image_ids, write_jpeg, write_png, write_text
+from i2pbench.synth.render import PinholeCamera, drop_depth_edges, encode_depth, render_view
+from i2pbench.synth.scene import build_room
+from i2pbench.synth.trajectories import HandheldPath
 
 COLOUR_CAMERA = PinholeCamera(1170.187988, 1170.187988, 647.75, 483.75, 1296, 968)
 DEPTH_CAMERA = PinholeCamera(571.623718, 571.623718, 319.5, 239.5, 640, 480)
@@ -66,3 +67,12 @@ def write_scene(rawdir: Path, index: int, frames: int, rng: np.random.Generator,
         "intrinsics": {"color": COLOUR_CAMERA.K.tolist(), "depth": DEPTH_CAMERA.K.tolist()},
         "objects": scene.describe(),
     }
+
+
+class ScanNetLayout(SynthLayout):
+    """Synthetic ScanNet raw data (`i2pbench synth --layout scannet`): see the module docstring."""
+
+    name = "scannet"
+
+    seed_code = 3
+    write_scene = staticmethod(write_scene)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, register
+from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import read_colour, read_depth, read_matrix
 from i2pbench.convert.registration import register_depth
 from i2pbench.frames import RGBDFrame
@@ -42,7 +42,6 @@ def read_split_file(path: Path) -> list[str]:
     return names
 
 
-@register
 class SevenScenes(Converter):
     name = "7scenes"
     depth_scale = 1000.0

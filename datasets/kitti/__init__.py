@@ -1,0 +1,1 @@
+"""KITTI odometry: the converter (`converter.py`) and the synthetic raw writer (`synth.py`)."""

@@ -1,0 +1,1 @@
+"""ScanNet: the converter (`converter.py`) and the synthetic raw writer (`synth.py`)."""

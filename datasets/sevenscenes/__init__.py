@@ -1,0 +1,1 @@
+"""7-Scenes: the converter (`converter.py`) and the synthetic raw writer (`synth.py`)."""

@@ -1,0 +1,1 @@
+"""TUM RGB-D: the converter (`converter.py`) and the synthetic raw writer (`synth.py`)."""
