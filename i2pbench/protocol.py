@@ -4,8 +4,9 @@ A protocol has cells (one training set each, with the test scenes evaluated afte
 the evaluation settings (`evaluate.EvalConfig`: RR threshold, per-dataset RR thresholds, IR radii,
 PnP setting, RANSAC seed), the pose-prior noise (rotation in
 degrees and translation in metres, drawn per sample from `seed_for(sample_id, seed)`), optional
-prior-noise sweep levels, sample caps and per-method config defaults. Shipped protocols live in
-`i2pbench/protocols/<name>.toml`; `load_protocol` takes such a name or a path to a user's file.
+prior-noise sweep levels, sample caps, per-method config defaults and the numbers the paper prints
+(`[[published]]` rows, `i2pbench.published`, checked against the cells and column labels). Shipped
+protocols live in `i2pbench/protocols/<name>.toml`; `load_protocol` takes such a name or a path to a user's file.
 Every key is checked: an unknown key or a bad value is an error naming the file and the key.
 """
 
@@ -20,6 +21,7 @@ from typing import Any
 from .config import ConfigError, from_mapping, load_toml, to_mapping
 from .evaluate import EvalConfig
 from .format import SPLITS
+from .published import PublishedRow, check_published
 
 
 class ProtocolError(ConfigError):
@@ -163,6 +165,7 @@ class Protocol:
     prior: Prior = field(default_factory=Prior)
     samples: SampleCaps = field(default_factory=SampleCaps)
     methods: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-method config defaults
+    published: list[PublishedRow] = field(default_factory=list)  # the paper's numbers for its table(s)
     source: str = ""  # the file it was read from (set by the loader)
 
     def __post_init__(self) -> None:
@@ -175,6 +178,7 @@ class Protocol:
         for name, table in self.methods.items():
             if not isinstance(table, dict):
                 raise ValueError(f"[methods.{name}] must be a table of config keys")
+        check_published(self.published, self.cells)
 
     def with_options(self, prior: PriorNoise | None = None, sweep: list[tuple[float, float]] | None = None, max_per_scene: int | None = None) -> "Protocol":
         """A copy with the main prior, the sweep levels or the per-scene cap replaced (CLI overrides)."""
