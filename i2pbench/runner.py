@@ -119,7 +119,7 @@ def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], index: D
     evaluation settings, the method rows, isolation and the data's file hashes."""
     scenes = sorted({(j.test.dataset, j.test.scene) for j in plan.jobs} | {(d, s) for f in plan.fit_jobs for d, s, _ in f.selections})
     protocol_dict = protocol.to_dict()
-    for key in ("source", "evaluation"):
+    for key in ("source", "evaluation", "published"):  # scoring settings and reference numbers change no prediction
         protocol_dict.pop(key)
     resolved = {
         "run_format_version": RUN_FORMAT_VERSION,
