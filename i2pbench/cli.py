@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from .commands import demo, evaluate, inspect_cmd, prepare, report, run, segment, show, synth, train, validate
+from .commands import demo, download, evaluate, inspect_cmd, prepare, report, run, segment, show, synth, train, validate
 
 app = typer.Typer(
     name="i2pbench",
@@ -15,6 +15,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+app.command("download")(download.main)
 app.command("synth")(synth.main)
 app.command("prepare")(prepare.main)
 app.command("validate")(validate.main)

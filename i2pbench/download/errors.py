@@ -1,0 +1,18 @@
+"""The errors of `i2pbench download`: one line each, naming the file or the URL."""
+
+from __future__ import annotations
+
+
+class DownloadError(RuntimeError):
+    """A download, check or extraction failed; the message names the file or URL and what to do."""
+
+
+class HostUnreachable(DownloadError):
+    """The host of a URL could not be reached (offline, DNS, refused connection, time-out)."""
+
+    def __init__(self, message: str, host: str):
+        super().__init__(message)
+        self.host = host
+
+    def __reduce__(self):  # picklable despite the two-argument constructor
+        return type(self), (str(self), self.host)
