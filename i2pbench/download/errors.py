@@ -13,6 +13,3 @@ class HostUnreachable(DownloadError):
     def __init__(self, message: str, host: str):
         super().__init__(message)
         self.host = host
-
-    def __reduce__(self):  # picklable despite the two-argument constructor
-        return type(self), (str(self), self.host)

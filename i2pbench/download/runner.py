@@ -7,6 +7,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 from urllib.parse import urlsplit
 
 from ..config import ConfigError
@@ -27,8 +28,8 @@ class ArchiveResult:
     in the downloads folder) or `` when nothing was needed."""
 
     archive: Archive
-    status: str
-    obtained: str = ""
+    status: Literal["extracted", "present", "failed"]
+    obtained: Literal["downloaded", "resumed", "local file", ""] = ""
     error: str = ""
 
 
@@ -62,12 +63,15 @@ def download_dataset(dataset: OpenDataset, raw_root: Path, scenes: Sequence[str]
     record = ChecksumRecord(downloads)
     unreachable_hosts: set[str] = set()
     results = []
-    for archive in archives:
-        try:
-            results.append(_one(archive, Path(raw_root), downloads, archive_url(archive, base_url), record, config,
-                                remove_archives, unreachable_hosts))
-        except DownloadError as exc:
-            results.append(ArchiveResult(archive, "failed", error=str(exc)))
+    try:
+        for archive in archives:
+            try:
+                results.append(_one(archive, Path(raw_root), downloads, archive_url(archive, base_url), record, config,
+                                    remove_archives, unreachable_hosts))
+            except DownloadError as exc:
+                results.append(ArchiveResult(archive, "failed", error=str(exc)))
+    finally:
+        clear_staging(downloads / STAGING)
     return results
 
 
