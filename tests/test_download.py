@@ -208,14 +208,33 @@ def test_corrupt_archive_names_the_file_and_keeps_what_was_good(server, tmp_path
     assert f"{server.base_url}/chess.zip" not in json.loads((tmp_path / "downloads" / "checksums.json").read_text())
 
 
-def test_corrupt_file_placed_by_hand_is_kept(tmp_path):
-    (tmp_path / "downloads").mkdir()
-    placed = tmp_path / "downloads" / "chess.zip"
-    placed.write_bytes(corrupt(CHESS))
-    result = one(download_dataset(SEVEN_SCENES, tmp_path, ["chess"], closed_port_url(), QUIET))
+def test_failure_to_move_into_place_keeps_the_good_download(server, tmp_path):
+    (tmp_path / "rgbd-scenes-v2").write_text("a file where the dataset folder goes")
+    results = download_dataset(RGBDV2, tmp_path, None, server.base_url, QUIET)
+    assert [r.status for r in results] == ["failed", "failed"]
+    assert results[0].error.startswith(f"{tmp_path / 'downloads' / 'rgbd-scenes-v2_imgs.zip'}: cannot move the extracted folder to "
+                                       f"{tmp_path / 'rgbd-scenes-v2' / 'imgs'}")
+    assert (tmp_path / "downloads" / "rgbd-scenes-v2_imgs.zip").read_bytes() == server.state.files["rgbd-scenes-v2_imgs.zip"]
+    assert not (tmp_path / "downloads" / "checksums.json").exists()  # recorded only once extracted
+
+
+TUM_DESK = tum_archive("freiburg1_desk")
+
+
+@pytest.mark.parametrize("dataset, scene, name, data", [
+    (SEVEN_SCENES, "chess", "chess.zip", corrupt(CHESS)),
+    (TUM, "freiburg1_desk", "rgbd_dataset_freiburg1_desk.tgz", TUM_DESK[: len(TUM_DESK) // 2]),  # truncated
+])
+def test_corrupt_file_placed_by_hand_is_kept(tmp_path, dataset, scene, name, data):
+    placed = tmp_path / "downloads" / name
+    placed.parent.mkdir()
+    placed.write_bytes(data)
+    result = one(download_dataset(dataset, tmp_path, [scene], closed_port_url(), QUIET))
     assert result.status == "failed"
+    assert result.error.startswith(f"{placed}: corrupt archive")
     assert result.error.endswith(f"; delete {placed} to download it again")
-    assert placed.read_bytes() == corrupt(CHESS)
+    assert placed.read_bytes() == data
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["downloads"]
 
 
 def test_unsafe_member_is_refused(tmp_path):

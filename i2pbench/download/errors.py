@@ -7,6 +7,10 @@ class DownloadError(RuntimeError):
     """A download, check or extraction failed; the message names the file or URL and what to do."""
 
 
+class BadArchive(DownloadError):
+    """An archive is unusable: wrong size or SHA-256, corrupt, or not laid out as declared."""
+
+
 class HostUnreachable(DownloadError):
     """The host of a URL could not be reached (offline, DNS, refused connection, time-out)."""
 

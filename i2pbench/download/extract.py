@@ -13,7 +13,7 @@ import zipfile
 import zlib
 from pathlib import Path, PurePosixPath
 
-from .errors import DownloadError
+from .errors import BadArchive, DownloadError
 from .spec import Archive
 
 FORMATS = {".zip": "zip", ".tgz": "tar", ".tar.gz": "tar", ".tar": "tar"}
@@ -31,30 +31,32 @@ def split_suffix(name: str) -> tuple[str, str]:
 def _check_member(name: str, label: str) -> None:
     path = PurePosixPath(name)
     if path.is_absolute() or ".." in path.parts:
-        raise DownloadError(f"{label}: member {name!r} would land outside the extraction folder; not extracted")
+        raise BadArchive(f"{label}: member {name!r} would land outside the extraction folder; not extracted")
 
 
 def unpack(path: Path, into: Path, label: str | None = None) -> None:
     """Unpack the zip or tar archive `path` into the folder `into` (created). `label` names the archive
-    in errors (default: its path); a corrupt archive raises DownloadError saying so."""
+    in errors (default: its path); a corrupt archive raises BadArchive saying so, a failure to write
+    DownloadError."""
     label = label or str(path)
     _, kind = split_suffix(path.name)
-    into.mkdir(parents=True, exist_ok=True)
     try:
+        into.mkdir(parents=True, exist_ok=True)
         if kind == "zip":
             with zipfile.ZipFile(path) as archive:
                 for name in archive.namelist():
                     _check_member(name, label)
                 archive.extractall(into)
         else:
+            safe = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}
             with tarfile.open(path) as archive:
-                for member in archive.getmembers():
+                for member in archive:  # one pass: a .tgz is decompressed once
                     _check_member(member.name, label)
                     if not (member.isfile() or member.isdir()):
-                        raise DownloadError(f"{label}: member {member.name!r} is a link or device; not extracted")
-                archive.extractall(into, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
+                        raise BadArchive(f"{label}: member {member.name!r} is a link or device; not extracted")
+                    archive.extract(member, into, **safe)
     except CORRUPT as exc:
-        raise DownloadError(f"{label}: corrupt archive, cannot extract it ({exc})") from None
+        raise BadArchive(f"{label}: corrupt archive, cannot extract it ({exc})") from None
     except OSError as exc:
         raise DownloadError(f"{label}: cannot extract into {into} ({exc})") from None
 
@@ -66,11 +68,11 @@ def find_content(root: Path, pattern: str, label: str) -> Path:
         hits = [folder for folder in level if any(folder.glob(pattern))]
         if len(hits) > 1:
             names = ", ".join(str(h.relative_to(root)) for h in hits)
-            raise DownloadError(f"{label}: {len(hits)} folders hold {pattern!r} ({names}); expected one")
+            raise BadArchive(f"{label}: {len(hits)} folders hold {pattern!r} ({names}); expected one")
         if hits:
             return hits[0]
         level = sorted(child for folder in level for child in folder.iterdir() if child.is_dir())
-    raise DownloadError(f"{label}: no folder in the archive holds {pattern!r}; is it the right archive?")
+    raise BadArchive(f"{label}: no folder in the archive holds {pattern!r}; is it the right archive?")
 
 
 def _unpack_nested(inner: Path, label: str) -> None:
@@ -79,7 +81,7 @@ def _unpack_nested(inner: Path, label: str) -> None:
     stem, _ = split_suffix(inner.name)
     target = inner.with_name(stem)
     if target.exists():
-        raise DownloadError(f"{label}: holds both {inner.name} and {stem}/; not extracted")
+        raise BadArchive(f"{label}: holds both {inner.name} and {stem}/; not extracted")
     scratch = inner.with_name(f".{stem}.unpacking")
     unpack(inner, scratch, label)
     entries = list(scratch.iterdir())
@@ -101,8 +103,8 @@ def extract(path: Path, archive: Archive, raw_root: Path, staging: Path) -> Path
         if archive.nested:
             for inner in sorted(content.glob(archive.nested)):
                 _unpack_nested(inner, f"{path} > {inner.relative_to(stage)}")
-        dest.parent.mkdir(parents=True, exist_ok=True)
         try:
+            dest.parent.mkdir(parents=True, exist_ok=True)
             os.rename(content, dest)
         except OSError as exc:
             raise DownloadError(f"{path}: cannot move the extracted folder to {dest} ({exc})") from None

@@ -44,11 +44,10 @@ class FetchConfig:
 
 @dataclass(frozen=True)
 class FetchResult:
-    """part: the complete `.part` file; requests: HTTP requests made; resumed: the last request continued
-    a partial file (left by an earlier run or a broken attempt) instead of starting from byte 0."""
+    """part: the complete `.part` file; resumed: the last request continued a partial file (left by an
+    earlier run or a broken attempt) instead of starting from byte 0."""
 
     part: Path
-    requests: int
     resumed: bool
 
 
@@ -77,10 +76,9 @@ def fetch(url: str, target: Path, config: FetchConfig) -> FetchResult:
     part = part_path(target)
     part.parent.mkdir(parents=True, exist_ok=True)
     last: _Interrupted | None = None
-    for attempt in range(1, config.attempts + 1):
+    for _ in range(config.attempts):
         try:
-            resumed = _transfer(url, part, target, config)
-            return FetchResult(part, attempt, resumed)
+            return FetchResult(part, _transfer(url, part, target, config))
         except _Interrupted as exc:
             last = exc
     have = part.stat().st_size if part.exists() else 0
@@ -101,6 +99,13 @@ def _open(url: str, offset: int, target: Path, timeout: float):
         raise unreachable(url, target, exc.reason) from None
     except (OSError, http.client.HTTPException) as exc:  # connected, then the server hung up or went silent
         raise _Interrupted(f"no answer: {exc!r}") from None
+
+
+def _read(response, size: int, received: int) -> bytes:
+    try:
+        return response.read(size)
+    except (OSError, http.client.HTTPException) as exc:
+        raise _Interrupted(f"connection lost after {received} bytes: {exc!r}") from None
 
 
 def _transfer(url: str, part: Path, target: Path, config: FetchConfig) -> bool:
@@ -127,13 +132,13 @@ def _transfer(url: str, part: Path, target: Path, config: FetchConfig) -> bool:
         received = offset
         with open(part, mode) as out, tqdm(total=total, initial=offset, unit="B", unit_scale=True, unit_divisor=1024,
                                              desc=target.name, disable=not config.progress) as bar:
-            try:
-                while chunk := response.read(config.chunk_size):
+            while chunk := _read(response, config.chunk_size, received):
+                try:
                     out.write(chunk)
-                    received += len(chunk)
-                    bar.update(len(chunk))
-            except (OSError, http.client.HTTPException) as exc:
-                raise _Interrupted(f"connection lost after {received} bytes: {exc!r}") from None
+                except OSError as exc:
+                    raise DownloadError(f"{part}: cannot write ({exc})") from None
+                received += len(chunk)
+                bar.update(len(chunk))
     if total is not None and received < total:
         raise _Interrupted(f"connection closed after {received} of {total} bytes")
     if total is not None and received > total:

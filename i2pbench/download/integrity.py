@@ -9,7 +9,7 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .errors import DownloadError
+from .errors import BadArchive, DownloadError
 from .spec import Archive
 
 RECORD_FILE = "checksums.json"
@@ -60,7 +60,7 @@ class ChecksumRecord:
 
 
 def check(path: Path, archive: Archive, url: str, recorded: Fingerprint | None) -> Fingerprint:
-    """The fingerprint of `path`; DownloadError naming the file and the URL when its size or SHA-256
+    """The fingerprint of `path`; BadArchive naming the file and the URL when its size or SHA-256
     differs from the declared value (`archive.size`, `archive.sha256`) or from the recorded one."""
     expectations = [("declared in i2pbench.download.sources", archive.size, archive.sha256)]
     if recorded is not None:
@@ -69,9 +69,9 @@ def check(path: Path, archive: Archive, url: str, recorded: Fingerprint | None) 
     size = path.stat().st_size
     for origin, want_size, _ in expectations:
         if want_size is not None and size != want_size:
-            raise DownloadError(f"{path} (from {url}): {size} bytes, {want_size} {origin}")
+            raise BadArchive(f"{path} (from {url}): {size} bytes, {want_size} {origin}")
     got = fingerprint(path)
     for origin, _, want_sha in expectations:
         if want_sha is not None and got.sha256 != want_sha.lower():
-            raise DownloadError(f"{path} (from {url}): SHA-256 {got.sha256}, {want_sha} {origin}")
+            raise BadArchive(f"{path} (from {url}): SHA-256 {got.sha256}, {want_sha} {origin}")
     return got

@@ -11,7 +11,7 @@ from typing import Literal
 from urllib.parse import urlsplit
 
 from ..config import ConfigError
-from .errors import DownloadError, HostUnreachable
+from .errors import BadArchive, DownloadError, HostUnreachable
 from .extract import clear_staging, extract
 from .fetch import FetchConfig, fetch, unreachable
 from .integrity import ChecksumRecord, check
@@ -99,12 +99,12 @@ def _one(archive: Archive, raw_root: Path, downloads: Path, url: str, record: Ch
         if fetched:
             os.replace(path, target)
         extract(target, archive, raw_root, downloads / STAGING)
-    except DownloadError as exc:
+    except BadArchive as exc:  # a file this run fetched is deleted, one placed by hand is kept
         if not fetched:
-            raise DownloadError(f"{exc}; delete {target} to download it again") from None
+            raise BadArchive(f"{exc}; delete {target} to download it again") from None
         for leftover in (path, target):
             leftover.unlink(missing_ok=True)
-        raise DownloadError(f"{exc}; the download was deleted: re-run to fetch it again") from None
+        raise BadArchive(f"{exc}; the download was deleted: re-run to fetch it again") from None
     if recorded is None:
         record.put(url, archive.filename, value)
     if remove_archives:
