@@ -86,9 +86,12 @@ def _unpack_nested(inner: Path, label: str) -> None:
     unpack(inner, scratch, label)
     entries = list(scratch.iterdir())
     single = len(entries) == 1 and entries[0].is_dir() and entries[0].name == stem
-    os.rename(entries[0] if single else scratch, target)
-    shutil.rmtree(scratch, ignore_errors=True)
-    inner.unlink()
+    try:
+        os.rename(entries[0] if single else scratch, target)
+        shutil.rmtree(scratch, ignore_errors=True)
+        inner.unlink()
+    except OSError as exc:
+        raise DownloadError(f"{label}: cannot unpack it in place ({exc})") from None
 
 
 def extract(path: Path, archive: Archive, raw_root: Path, staging: Path) -> Path:
@@ -114,5 +117,5 @@ def extract(path: Path, archive: Archive, raw_root: Path, staging: Path) -> Path
 
 
 def clear_staging(staging: Path) -> None:
-    """Remove what an interrupted earlier run left in the staging folder."""
+    """Remove the staging folder and whatever an interrupted run left in it."""
     shutil.rmtree(staging, ignore_errors=True)
