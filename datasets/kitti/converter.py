@@ -34,6 +34,7 @@ import numpy as np
 
 from i2pbench import geometry
 from i2pbench.config import ConfigError
+from .download import SOURCE
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, FrameSkip
 from i2pbench.convert.cloud import cap_points, voxel_downsample
 from i2pbench.convert.config import PrepareConfig
@@ -418,6 +419,7 @@ class KittiConverter(Converter):
     is fused from the LiDAR scans around it (see the module docstring)."""
 
     name = DATASET
+    download = SOURCE
     version = "1"
     Options = KittiOptions
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from i2pbench.config import check_choice
+from .download import SOURCE
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.cloud import in_frustum, voxel_downsample
 from i2pbench.convert.config import PrepareConfig
@@ -70,6 +71,7 @@ class RgbdV2Options:
 
 class RgbdScenesV2(Converter):
     name = "rgbdv2"
+    download = SOURCE
     depth_scale = 10000.0
     Options = RgbdV2Options
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from i2pbench.config import check_choice
+from .download import SOURCE
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import read_colour, read_depth, read_matrix
 from i2pbench.convert.registration import register_depth
@@ -97,6 +98,7 @@ class ScanNetConverter(Converter):
     """ScanNet v2 scenes (exports or .sens) as RGB-D sequences; see the module docstring."""
 
     name = "scannet"
+    download = SOURCE
     version = "1"
     depth_scale = 1000.0
     Options = ScanNetOptions

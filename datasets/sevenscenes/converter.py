@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .download import SOURCE
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import read_colour, read_depth, read_matrix
 from i2pbench.convert.registration import register_depth
@@ -44,6 +45,7 @@ def read_split_file(path: Path) -> list[str]:
 
 class SevenScenes(Converter):
     name = "7scenes"
+    download = SOURCE
     depth_scale = 1000.0
 
     @cached_property

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from i2pbench.config import check_choice
+from .download import SOURCE
 from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef
 from i2pbench.convert.rawio import pose_from_quaternion, read_colour, read_depth
 from i2pbench.format import SPLITS
@@ -115,6 +116,7 @@ class TumOptions:
 
 class TUM(Converter):
     name = "tum"
+    download = SOURCE
     depth_scale = 5000.0
     Options = TumOptions
 

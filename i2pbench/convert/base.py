@@ -39,6 +39,7 @@ class Converter:
     version: ClassVar[str] = "1"
     depth_scale: ClassVar[float] = 1000.0
     Options: ClassVar[type] = NoOptions
+    download: ClassVar[Any] = None  # where its raw files come from (`i2pbench.download.spec`), for `i2pbench download`
 
     def __init__(self, raw_root: str | Path, options: dict[str, Any] | None = None):
         self.raw_root = Path(raw_root)

@@ -1,0 +1,11 @@
+"""The download declarations of every registered dataset that has one (its converter's `download`)."""
+
+from __future__ import annotations
+
+from ..convert.base import CONVERTERS
+from .spec import LicensedDataset, OpenDataset
+
+
+def download_sources() -> dict[str, OpenDataset | LicensedDataset]:
+    """Dataset name -> where its raw files come from, for the datasets that declare it."""
+    return {name: CONVERTERS.get(name).download for name in CONVERTERS.names() if CONVERTERS.get(name).download is not None}
