@@ -121,7 +121,7 @@ def _predict_in_process(method: Method, sample: Sample, prior: np.ndarray) -> Pr
         synchronize(method.device)
     except MissingPrediction as exc:
         return _failed(sample, "missing", str(exc))
-    except Exception as exc:  # any failure inside the method is that sample's failed registration
+    except (Exception, SystemExit) as exc:  # any failure inside the method is that sample's failed registration (Ctrl-C still stops)
         return _failed(sample, "method_error", f"{type(exc).__name__}: {exc}")
     seconds = time.perf_counter() - start
     if not isinstance(prediction, Prediction):

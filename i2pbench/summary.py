@@ -236,8 +236,13 @@ def run_summary(run: dict[str, Any], results: pd.DataFrame, config: EvalConfig, 
             if len(levels) > 1:
                 rows = results[(results["method"] == label) & (results["cell"] == cell["name"])]
                 sweep.setdefault(label, {})[cell["name"]] = _sweep_levels(rows, levels, main, config)
-        methods[label] = {"method": entry["name"], "uses_ground_truth": entry["uses_ground_truth"], "inputs": entry.get("inputs", []), "config": entry["config"], "cells": cells}
+        rows = results[results["method"] == label]
+        isolated = bool(rows["isolated"].all()) if "isolated" in rows and len(rows) else True
+        methods[label] = {"method": entry["name"], "uses_ground_truth": entry["uses_ground_truth"], "inputs": entry.get("inputs", []), "isolated": isolated, "config": entry["config"], "cells": cells}
     leaking, reasons, warnings = leak_report(main == (0.0, 0.0), results)
+    in_process = [label for label, entry in methods.items() if not entry["isolated"] and not entry["uses_ground_truth"]]
+    if in_process:
+        warnings.append(f"method(s) {in_process} ran in the runner's process (--in-process), not isolated: they could reach the ground truth, so their numbers are for debugging, not comparison")
     prior = protocol["prior"]
     return json_ready(
         {

@@ -23,6 +23,7 @@ _ESCAPES = {
     "|": r"\textbar{}",
     "→": r"$\rightarrow$",
     "†": r"$^\dagger$",
+    "‡": r"$^\ddagger$",
     "≥": r"$\geq$",
     "≤": r"$\leq$",
     "°": r"$^\circ$",
@@ -43,7 +44,7 @@ def _block_lines(block: Block, width: int) -> list[str]:
     header = [escape(block.corner)] + [escape(c.label) for c in block.columns] + pad
     lines = [" & ".join(header) + r" \\", r"\midrule"]
     for r, row in enumerate(block.rows):
-        name = escape(row.method) + (r"$^\dagger$" if row.oracle else "")
+        name = escape(row.method + row.marks)
         cells = []
         for c, column in enumerate(block.columns):
             text = format_value(row.values[c], column)

@@ -13,7 +13,7 @@ def _block_markdown(block: Block) -> str:
     best = block.best()
     rows = []
     for r, row in enumerate(block.rows):
-        cells = [escape(row.method) + ("†" if row.oracle else "")]
+        cells = [escape(row.method + row.marks)]
         for c, column in enumerate(block.columns):
             text = format_value(row.values[c], column)
             cells.append(f"**{text}**" if r in best[c] else text)

@@ -57,6 +57,8 @@ class RunData:
     methods: list[str]
     oracle_methods: set[str]
     leak_warnings: list[str]
+    rgbd_methods: set[str] = field(default_factory=set)  # rows whose method reads the image's depth
+    in_process_methods: set[str] = field(default_factory=set)  # rows run in the runner's process (not isolated)
 
     @property
     def main(self) -> pd.DataFrame:
@@ -146,7 +148,10 @@ def load_run(root: str | Path) -> RunData:
     methods = listed + [m for m in pd.unique(results["method"]) if m not in listed]
     oracles = set(results.loc[results["privileged"].astype(bool), "method"])
     oracles |= {m for m, entry in summary.get("methods", {}).items() if entry.get("uses_ground_truth")}
-    return RunData(root, results, summary, config, _cells(summary, results), methods, oracles, _leak_warnings(summary))
+    entries = summary.get("methods", {})
+    rgbd = {m for m, entry in entries.items() if "depth" in entry.get("inputs", [])}
+    in_process = {m for m, entry in entries.items() if not entry.get("isolated", True) and m not in oracles}
+    return RunData(root, results, summary, config, _cells(summary, results), methods, oracles, _leak_warnings(summary), rgbd, in_process)
 
 
 def load_correspondences(run: RunData, method: str, sample_id: str) -> dict[str, np.ndarray] | None:

@@ -52,11 +52,20 @@ class Column:
 
 @dataclass
 class Row:
-    """One method's values across a block's columns (NaN = no value)."""
+    """One method row's values across a block's columns (NaN = no value), with what sets it apart: it
+    reads the GT (`oracle`, never bold), reads the image's depth (`rgbd`, never bold against image-only
+    rows) or ran in the runner's process (`in_process`, marked)."""
 
     method: str
     values: list[float]
     oracle: bool = False
+    rgbd: bool = False
+    in_process: bool = False
+
+    @property
+    def marks(self) -> str:
+        """The marks after the row's name: † reads the GT, (RGB-D) reads depth, ‡ not isolated."""
+        return ("†" if self.oracle else "") + (" (RGB-D)" if self.rgbd else "") + ("‡" if self.in_process else "")
 
 
 @dataclass
@@ -69,11 +78,12 @@ class Block:
 
     def best(self) -> list[set[int]]:
         """Per column, the indices of the rows holding the true best value at the displayed precision;
-        rows of methods that use ground truth (oracle) never count, and a column with fewer than two
-        competing values has no best."""
+        rows of methods that use ground truth (oracle) never count, RGB-D rows only compete when no
+        image-only row does, and a column with fewer than two competing values has no best."""
         out = []
+        image_only = any(not row.oracle and not row.rgbd for row in self.rows)
         for c, column in enumerate(self.columns):
-            candidates = {r: round(row.values[c], column.decimals) for r, row in enumerate(self.rows) if not row.oracle and np.isfinite(row.values[c])}
+            candidates = {r: round(row.values[c], column.decimals) for r, row in enumerate(self.rows) if not row.oracle and not (image_only and row.rgbd) and np.isfinite(row.values[c])}
             if len(candidates) < 2:  # a best needs a comparison: a lone competitor is not bold
                 out.append(set())
                 continue
@@ -116,6 +126,11 @@ class Table:
                         }
                     )
         return pd.DataFrame.from_records(records)
+
+
+def row_of(run: RunData, method: str, values: list[float]) -> Row:
+    """A table row of a method row with its marks (reads the GT, reads depth, not isolated)."""
+    return Row(method, values, method in run.oracle_methods, method in run.rgbd_methods, method in run.in_process_methods)
 
 
 def format_value(value: float, column: Column) -> str:
@@ -189,7 +204,7 @@ def _rows(run: RunData, stats: SceneStats, cell: str, dataset: str, metric: str,
     for method in run.methods:
         if stats.has(method, cell, dataset):
             values = [stats.scene(method, cell, s, metric) for s in scenes]
-            rows.append(Row(method, values + [stats.dataset(method, cell, dataset, metric)], method in run.oracle_methods))
+            rows.append(row_of(run, method, values + [stats.dataset(method, cell, dataset, metric)]))
     return rows
 
 
@@ -289,10 +304,10 @@ def pose_error_table(run: RunData, stats: SceneStats) -> Table:
         prefix = f"{cell}: " if len(run.cells) > 1 else ""
         methods = [m for m in run.methods if stats.has(m, cell, dataset)]
         for scene in scenes:
-            rows = [Row(m, [stats.scene(m, cell, scene, k) for k in metrics], m in run.oracle_methods) for m in methods]
+            rows = [row_of(run, m, [stats.scene(m, cell, scene, k) for k in metrics]) for m in methods]
             blocks.append(Block(prefix + scene, columns, rows))
         if len(scenes) > 1:
-            rows = [Row(m, [stats.dataset(m, cell, dataset, k) for k in metrics], m in run.oracle_methods) for m in methods]
+            rows = [row_of(run, m, [stats.dataset(m, cell, dataset, k) for k in metrics]) for m in methods]
             blocks.append(Block(f"{prefix}{dataset} AVG", columns, rows))
     note = "RTE and RRE: means over registered pairs only (RR = 1), N/A where a method registered none."
     return Table("pose_errors", "Pose errors per scene", _caption(run, note), blocks, *_marks(run), _definitions(run, _shown(run, ("IR", "RR", "RTE", "RRE"))))
@@ -311,7 +326,7 @@ def runtime_table(run: RunData) -> Table:
         values = [float(frame[f"time_{s}_s"].mean() * 1000) for s in stages]
         total = float(frame["runtime_s"].mean())
         values += [total * 1000, 1.0 / total if total > 0 else math.nan]
-        rows.append(Row(method, values, method in run.oracle_methods))
+        rows.append(row_of(run, method, values))
     note = (
         f"Mean wall time per answered sample (ms) at the main prior, {len(results)} (method, sample) pairs; "
         "N/A: a stage the method does not have. predict (all): the method's whole predict call, its stages "
@@ -364,5 +379,11 @@ def _marks(run: RunData) -> tuple[list[str], list[str]]:
     oracles = [m for m in run.methods if m in run.oracle_methods]
     if oracles:
         notes.append(f"† {', '.join(oracles)} uses the ground truth (an upper bound and metric check, not a method); it is never bold.")
+    rgbd = [m for m in run.methods if m in run.rgbd_methods]
+    if rgbd:
+        notes.append(f"(RGB-D): {', '.join(rgbd)} also reads the image's depth map, which image-to-point-cloud methods do not get; never bold against image-only rows.")
+    in_process = [m for m in run.methods if m in run.in_process_methods]
+    if in_process:
+        notes.append(f"‡ {', '.join(in_process)} ran in the runner's process (debugging), not isolated: it could reach the ground truth.")
     notes.append("Bold: the best value of each column (higher is better for IR, IR_px, FMR, RR, FPS; lower for RTE, RRE, RMSE and times).")
     return warnings, notes

@@ -331,3 +331,21 @@ def test_classify_correspondences_without_depth_uses_pixel_radius(tmp_path):
     run_dir = write_run(tmp_path / "run", [row("m", "C", "fire", 0, 0.5, 0.01)], [cell_entry("C", "chess", ["fire"])], methods=["m"])
     scored, inlier, rule = classify_correspondences(load_run(run_dir), sample, uv, points)
     assert scored.all() and inlier.tolist() == [False] * 5 + [True] * 15 and "8 px" in rule
+
+
+def test_rgbd_and_in_process_rows_are_marked_and_rgbd_is_never_bold_against_image_only(tmp_path):
+    rows = [row("depthy", "C", "fire", f, 0.9, 0.001) for f in range(2)] + [row("imageonly", "C", "fire", f, 0.5, 0.01) for f in range(2)]
+    rows += [row("debug", "C", "fire", f, 0.4, 0.01, isolated=False) for f in range(2)]
+    run_dir = write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire"])], methods=["depthy", "imageonly", "debug"])
+    summary = json.loads((run_dir / "summary.json").read_text())
+    summary["methods"]["depthy"]["inputs"] = ["depth"]
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+    run = load_run(run_dir)
+    assert run.rgbd_methods == {"depthy"} and run.in_process_methods == {"debug"}
+    table = cross_scene_table(run, SceneStats(run))
+    block = table.blocks[0]
+    best = {block.rows[i].method for i in block.best()[0]}
+    assert best == {"imageonly"}  # depthy's 0.9 is higher, but it reads depth
+    markdown = render_markdown(table)
+    assert "depthy (RGB-D)" in markdown and "debug‡" in markdown and "**0.500**" in markdown and "**0.900**" not in markdown
+    assert "ran in the runner's process" in markdown and "reads the image's depth" in markdown
