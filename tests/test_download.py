@@ -257,7 +257,7 @@ def test_offline_names_host_and_url_and_the_hand_download_then_extracts_it(serve
     assert out.exit_code == 1
     errors = [line for line in out.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 2
-    assert errors[0].startswith(f"error: cannot reach 127.0.0.1 (")
+    assert errors[0].startswith("error: cannot reach 127.0.0.1 (")
     assert f"for {offline}/chess.zip: if this machine is offline, download that file by hand to {tmp_path / 'downloads' / 'chess.zip'} and re-run" in errors[0]
     assert "not tried: it could not be reached for an earlier archive" in errors[1]
     (tmp_path / "downloads" / "chess.zip").write_bytes(CHESS)  # the user fetched it elsewhere
