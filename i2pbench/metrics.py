@@ -38,12 +38,19 @@ def translation_error(T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -
 
 
 def registration_rmse(points: np.ndarray, T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:
-    """RMSE: sqrt(mean over ALL cloud points of ||T_gt p - T_est p||^2), in metres."""
+    """RMSE: sqrt(mean over ALL cloud points of ||T_gt p - T_est p||^2), in metres.
+
+    Computed from the cloud's moments: with D = R_gt - R_est and d = t_gt - t_est,
+    sum ||D p + d||^2 = trace(D^T D sum p p^T) + 2 d^T D sum p + N |d|^2 (one 3x3 product over the points
+    instead of moving them twice; equal to the direct sum to float64 rounding)."""
     p = np.asarray(points, np.float64)
     if len(p) == 0:
         return float("nan")
-    diff = transform(T_gt, p) - transform(T_est, p)
-    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) * scale)
+    D = np.asarray(T_gt, np.float64)[:3, :3] - np.asarray(T_est, np.float64)[:3, :3]
+    d = np.asarray(T_gt, np.float64)[:3, 3] - np.asarray(T_est, np.float64)[:3, 3]
+    second, first = p.T @ p, p.sum(axis=0)
+    total = np.trace(D.T @ D @ second) + 2 * d @ D @ first + len(p) * d @ d
+    return float(np.sqrt(max(total, 0.0) / len(p)) * scale)
 
 
 def unproject(pixels: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:

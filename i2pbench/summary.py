@@ -158,10 +158,12 @@ MAX_LISTED_FAILURES = 200
 
 
 def runtime_block(rows: pd.DataFrame) -> dict[str, float]:
-    """Mean seconds per answered sample of the whole method (`runtime_s`) and of each stage (`time_<stage>_s`)."""
+    """Mean seconds per answered sample of the whole method (`runtime_s`) and of each stage (`time_<stage>_s`),
+    leaving out each worker's first call (loading, warm-up), whose mean is `time_warmup_s`."""
     columns = ["runtime_s"] + sorted(c for c in rows.columns if c.startswith("time_") and c.endswith("_s"))
     answered = rows[~rows["status"].isin(FAILURE_STATUSES)]
-    return {c: _nanmean(answered[c]) for c in columns}
+    warm_up = answered["time_warmup_s"].notna() if "time_warmup_s" in answered else np.zeros(len(answered), bool)
+    return {c: _nanmean(answered.loc[warm_up, c] if c == "time_warmup_s" else answered.loc[~warm_up, c]) for c in columns}
 
 
 def leak_report(main_prior_is_zero: bool, results: pd.DataFrame) -> tuple[bool, list[str], list[str]]:

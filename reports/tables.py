@@ -26,7 +26,7 @@ POSE_METRICS = {"RR", "RMSE", "RRE", "RTE"}
 CONTEXT_DEFINITIONS = ("pose", "prior", "averaging")
 # Stages the runner times for every method (the method's own stages come first in the runtime table).
 RUNNER_STAGES = ("predict", "pose")
-STAGE_LABELS = {"predict": "predict (all)", "pose": "pose (PnP)"}
+STAGE_LABELS = {"predict": "predict (all)", "pose": "pose (PnP)", "transfer": "transfer"}
 
 # Short names of the 7-Scenes scenes as the paper writes them (C -> F = trained on Chess, tested on Fire).
 SEVEN_SCENES_LETTERS = {"chess": "C", "fire": "F", "heads": "H", "office": "O", "pumpkin": "P", "redkitchen": "K", "kitchen": "K", "stairs": "S"}
@@ -316,22 +316,28 @@ def pose_error_table(run: RunData, stats: SceneStats) -> Table:
 def runtime_table(run: RunData) -> Table:
     """The paper's runtime table: mean milliseconds of each of the method's own stages, of its whole
     `predict`, of the runner's PnP (`pose`), of everything (`All` = runtime_s), and FPS."""
-    results = run.main[~run.main["status"].isin(UNANSWERED)]
-    own = [s for s in run.stages if s not in RUNNER_STAGES]
+    answered = run.main[~run.main["status"].isin(UNANSWERED)]
+    warm_up = answered["time_warmup_s"].notna() if "time_warmup_s" in answered else pd.Series(False, index=answered.index)
+    results = answered[~warm_up]
+    own = [s for s in run.stages if s not in (*RUNNER_STAGES, "warmup")]
     stages = own + [s for s in RUNNER_STAGES if s in run.stages]
-    columns = [Column(STAGE_LABELS.get(s, s), "time") for s in stages] + [Column("All", "time"), Column("FPS", "FPS")]
+    columns = [Column(STAGE_LABELS.get(s, s), "time") for s in stages] + [Column("All", "time"), Column("FPS", "FPS"), Column("first call", "time")]
     rows = []
     for method in run.methods:
         frame = results[results["method"] == method]
         values = [float(frame[f"time_{s}_s"].mean() * 1000) for s in stages]
         total = float(frame["runtime_s"].mean())
-        values += [total * 1000, 1.0 / total if total > 0 else math.nan]
+        first = answered.loc[warm_up & (answered["method"] == method), "time_warmup_s"] if warm_up.any() else pd.Series(dtype=float)
+        values += [total * 1000, 1.0 / total if total > 0 else math.nan, float(first.mean() * 1000) if len(first) else math.nan]
         rows.append(row_of(run, method, values))
+    device = run.config.get("device", {})
     note = (
-        f"Mean wall time per answered sample (ms) at the main prior, {len(results)} (method, sample) pairs; "
-        "N/A: a stage the method does not have. predict (all): the method's whole predict call, its stages "
-        "included; pose (PnP): the runner's pose estimation from the correspondences; All = predict + pose; "
-        "FPS = 1000 / All."
+        f"Mean wall time per answered sample (ms) at the main prior, {len(results)} (method, sample) pairs, on "
+        f"{device.get('device', 'an unrecorded device')} ({device.get('name', '?')}); N/A: a stage the method does not have. "
+        "predict (all): the method's whole predict call, its stages included; transfer: handing the view to the "
+        "isolated worker and the answer back; pose (PnP): the scorer's pose estimation from the correspondences; "
+        "All = predict + pose; FPS = 1000 / All. The first call of each worker (loading, warm-up) is timed apart "
+        "(first call) and left out of the other columns."
     )
     return Table("runtime", "Runtime per stage", note + _environment(run), [Block("Time (ms)", columns, rows)], *_marks(run), _definitions(run, ("runtime_s",)))
 

@@ -187,3 +187,17 @@ def test_inlier_ratio_px_of_a_known_inlier_share_and_the_radius_edge():
     behind = points.copy()
     behind[70:] = transform(invert(T), cam[70:] * np.array([1, 1, -1]))  # behind the camera: never inliers
     assert inlier_ratio_px(pixels + shift, behind, K, T, 8.0, 1000, 1000) == pytest.approx(30 / 100)
+
+
+def test_rmse_from_moments_equals_the_direct_sum_far_from_the_origin():
+    """The closed form must not lose precision when the cloud lies 1 km from its frame's origin (a KITTI
+    world frame) and the error is a small rotation about the cloud itself."""
+    rng = np.random.default_rng(9)
+    points = rng.normal(0, 5.0, (5000, 3)) + np.array([1000.0, -400.0, 20.0])
+    T = random_pose(rng)
+    R = Rotation.from_rotvec([0.0, 0.002, 0.001]).as_matrix()
+    centre = points.mean(axis=0)
+    about_cloud = make_pose(R, centre - R @ centre)  # rotate about the cloud's centre
+    T_est = T @ about_cloud
+    direct = np.sqrt(np.mean(np.sum((transform(T, points) - transform(T_est, points)) ** 2, axis=1)))
+    assert registration_rmse(points, T, T_est) == pytest.approx(direct, rel=1e-6)

@@ -127,8 +127,8 @@ def test_lower_is_better_for_pose_errors_and_runtime(run_dir):
 
     timing = runtime_table(run)
     block = timing.blocks[0]
-    assert [c.label for c in block.columns] == ["backbone", "matching", "All", "FPS"]
-    values = {r.method: r.values for r in block.rows}
+    assert [c.label for c in block.columns] == ["backbone", "matching", "All", "FPS", "first call"]
+    values = {r.method: r.values[:4] for r in block.rows}
     assert values["matr_like"] == pytest.approx([150.0, 50.0, 200.0, 5.0])
     assert np.isnan(values["weak"][1])  # a stage the method lacks is N/A, not 0
     methods = [r.method for r in block.rows]
@@ -349,3 +349,13 @@ def test_rgbd_and_in_process_rows_are_marked_and_rgbd_is_never_bold_against_imag
     markdown = render_markdown(table)
     assert "depthy (RGB-D)" in markdown and "debug‡" in markdown and "**0.500**" in markdown and "**0.900**" not in markdown
     assert "ran in the runner's process" in markdown and "reads the image's depth" in markdown
+
+
+def test_the_first_call_is_timed_apart(tmp_path):
+    rows = [row("m", "C", "fire", 0, 0.5, 0.01, runtime=2.0, time_warmup_s=1.9), row("m", "C", "fire", 1, 0.5, 0.01, runtime=0.1), row("m", "C", "fire", 2, 0.5, 0.01, runtime=0.3)]
+    run = load_run(write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire"])], methods=["m"]))
+    block = runtime_table(run).blocks[0]
+    labels = [c.label for c in block.columns]
+    values = dict(zip(labels, block.rows[0].values))
+    assert values["All"] == pytest.approx(200.0) and values["first call"] == pytest.approx(1900.0)  # (100 + 300) / 2, not (2000 + 100 + 300) / 3
+    assert run.summary["methods"]["m"]["cells"]["C"]["runtime"]["runtime_s"] == pytest.approx(0.2)
