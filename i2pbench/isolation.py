@@ -18,6 +18,7 @@ runner's objects, the data root or the RUN folder:
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import os
@@ -267,9 +268,13 @@ class IsolatedMethod:
     def fit(self, train_root: str, selections: list, fit_config: Any, model_store: Path, sync_every_s: float = 2.0) -> None:
         """Train in the worker's scratch model folder, starting from what the store holds (resume), and
         mirror that folder into `model_store` while it trains and when it is done."""
-        scratch_model = self._fork() / "model"
+        folder = self._fork()
+        scratch_model = folder / "model"
         scratch_model.mkdir()
         copy_tree(model_store, scratch_model)
+        if fit_config.init_from is not None:  # the start model, copied in: the worker never sees the store
+            copy_tree(Path(fit_config.init_from), folder / "init")
+            fit_config = dataclasses.replace(fit_config, init_from=folder / "init")
         self._call(("load", self.spec, self.device, None), timeout=None)
         done = threading.Event()
 

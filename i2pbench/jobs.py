@@ -191,7 +191,7 @@ def execute_fit(job: FitJob) -> str:
     folder mirrored into the store (so an interrupted training resumes from its last mirrored state)."""
     store = Path(job.model_dir)
     store.mkdir(parents=True, exist_ok=True)
-    fit_config = FitConfig(protocol=job.protocol, cell=job.cell, seed=job.seed, device=job.device)
+    fit_config = FitConfig(protocol=job.protocol, cell=job.cell, seed=job.seed, device=job.device, init_from=None if job.init_model is None else Path(job.init_model))
     start = time.perf_counter()
     if not job.isolated:
         job.method.instantiate(job.device).fit(TrainSamples(job.data, job.selections), fit_config, store)
@@ -206,6 +206,6 @@ def execute_fit(job: FitJob) -> str:
             finally:
                 worker.close()
     n_samples = sum(len(ids) for _, _, ids in job.selections)
-    record: dict[str, Any] = {"method": job.method.describe(), "cell": job.cell, "n_samples": n_samples, "seconds": time.perf_counter() - start, "device": job.device}
+    record: dict[str, Any] = {"method": job.method.describe(), "cell": job.cell, "n_samples": n_samples, "seconds": time.perf_counter() - start, "device": job.device, "init_from": job.init_model}
     write_json_atomic(store / FIT_DONE, json.loads(json.dumps(record, default=str)))
     return job.key

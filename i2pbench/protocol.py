@@ -74,12 +74,20 @@ class TestSet:
 
 @dataclass(frozen=True)
 class Cell:
-    """One training set and the test scenes evaluated after training on it (`A->B` columns)."""
+    """One training set and the test scenes evaluated after training on it (`A->B` columns).
+
+    `init_from` names another cell whose trained model this cell's training starts from (fine-tuning, as
+    the paper's KITTI model is fine-tuned from the indoor one); `methods` overrides method config keys in
+    this cell only (e.g. `{ matr = { epochs = 2 } }`); `data` names the data variant (a root given to the
+    run as `--data NAME=PATH`) the cell trains and tests on ("" = the run's default data)."""
 
     name: str
     train: list[Selection]
     test: list[TestSet]
     label: str = ""
+    init_from: str = ""
+    methods: dict[str, dict[str, Any]] = field(default_factory=dict)
+    data: str = ""
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:
@@ -183,7 +191,17 @@ class Protocol:
                 raise ValueError(f"[methods.{name}] must be a table of config keys")
         for label, table in self.variants.items():
             if not isinstance(table, dict) or not isinstance(table.get("method"), str):
-                raise ValueError(f"[variants.{label}] must be a table with a `method` name and its config keys")
+                raise ValueError(f"[variants.{label}] must be a table with a `method` name (and `data` and config keys)")
+        by_name = {c.name: c for c in self.cells}
+        for cell in self.cells:
+            seen = [cell.name]
+            while by_name[seen[-1]].init_from:
+                source = by_name[seen[-1]].init_from
+                if source not in by_name:
+                    raise ValueError(f"cell '{seen[-1]}': init_from '{source}' is not a cell of this protocol ({', '.join(by_name)})")
+                if source in seen:
+                    raise ValueError(f"cells {seen} fine-tune from each other in a loop")
+                seen.append(source)
         check_published(self.published, self.cells)
 
     def with_options(self, prior: PriorNoise | None = None, sweep: list[tuple[float, float]] | None = None, max_per_scene: int | None = None) -> "Protocol":

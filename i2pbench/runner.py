@@ -35,7 +35,7 @@ from .executor import ExecutorConfig, map_tasks
 from .jobs import FIT_DONE, execute_fit, execute_job
 from .protocol import Protocol
 from .runfiles import RunFiles
-from .runplan import DataIndex, MethodSpec, Plan, make_plan, resolve_methods
+from .runplan import DEFAULT_DATA, DataIndex, FitJob, MethodSpec, Plan, make_plan, resolve_methods
 from .scoring import job_records, score_jobs
 from .store import parameters_key, write_frame_atomic, write_json_atomic
 from .summary import json_ready, run_summary
@@ -114,10 +114,11 @@ def remove_stale(files: RunFiles, plan: Plan, models: Path) -> int:
     return removed
 
 
-def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], index: DataIndex, plan: Plan, isolated: bool) -> dict[str, Any]:
+def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[str, DataIndex], plan: Plan, isolated: bool) -> dict[str, Any]:
     """What decides the predictions of a run (the drift check compares it): the protocol without its
-    evaluation settings, the method rows, isolation and the data's file hashes."""
-    scenes = sorted({(j.test.dataset, j.test.scene) for j in plan.jobs} | {(d, s) for f in plan.fit_jobs for d, s, _ in f.selections})
+    evaluation settings, the method rows, isolation and the file hashes of the data it uses."""
+    name_of = {str(index.root): name for name, index in data.items()}
+    used = sorted({(j.data, j.test.dataset, j.test.scene) for j in plan.jobs} | {(f.data, d, s) for f in plan.fit_jobs for d, s, _ in f.selections})
     protocol_dict = protocol.to_dict()
     for key in ("source", "evaluation", "published"):  # scoring settings and reference numbers change no prediction
         protocol_dict.pop(key)
@@ -126,7 +127,7 @@ def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], index: D
         "protocol": protocol_dict,
         "methods": {m.label: m.describe() for m in methods},
         "isolated": isolated,
-        "data": parameters_key({f"{d}/{s}": index.fingerprint(d, s) for d, s in scenes}),
+        "data": parameters_key({f"{name_of[root]}:{d}/{s}": data[name_of[root]].fingerprint(d, s) for root, d, s in used}),
     }
     return json.loads(json.dumps(json_ready(resolved), default=str))  # as it reads back from config.json
 
@@ -156,20 +157,41 @@ def _progress(outcomes, total: int, desc: str, enabled: bool):
     return tqdm(outcomes, total=total, desc=desc, unit="job", disable=not enabled)
 
 
-def _check_inputs(methods: Sequence[MethodSpec], index: DataIndex, plan: Plan) -> None:
+def _check_inputs(data: Mapping[str, DataIndex], plan: Plan) -> None:
     """Stop before any work when a method needs segments and a scene it is tested or trained on has none."""
-    needing = [m.label for m in methods if "segments" in m.cls.inputs]
-    if not needing:
-        return
-    scenes = sorted({(j.test.dataset, j.test.scene) for j in plan.jobs} | {(d, s) for f in plan.fit_jobs for d, s, _ in f.selections})
-    bare = [f"{d}/{s}" for d, s in scenes if not index.has_segments(d, s)]
+    indexes = {str(index.root): index for index in data.values()}
+    used = {(j.data, j.test.dataset, j.test.scene, j.method.label) for j in plan.jobs if "segments" in j.method.cls.inputs}
+    used |= {(f.data, d, s, f.method.label) for f in plan.fit_jobs if "segments" in f.method.cls.inputs for d, s, _ in f.selections}
+    bare = sorted({(root, d, s) for root, d, s, _ in used if not indexes[root].has_segments(d, s)})
     if bare:
-        raise ConfigError(f"method(s) {needing} need seg2d/seg3d, but {', '.join(bare[:5])} {'have' if len(bare) > 1 else 'has'} none: run `i2pbench segment {index.root} --segmenter NAME` first")
+        needing = sorted({label for *_, label in used})
+        root, d, s = bare[0]
+        raise ConfigError(f"method(s) {needing} need seg2d/seg3d, but {len(bare)} scene(s) have none, e.g. {d}/{s} in {root}: run `i2pbench segment {root} --segmenter NAME` first")
+
+
+def data_indexes(data: str | os.PathLike | Mapping[str, str | os.PathLike]) -> dict[str, DataIndex]:
+    """The run's data roots by variant name: one path is the `default` variant."""
+    roots = data if isinstance(data, Mapping) else {DEFAULT_DATA: data}
+    return {name: DataIndex(root) for name, root in roots.items()}
+
+
+def fit_waves(fits: Sequence[FitJob]) -> list[list[FitJob]]:
+    """Fit jobs in waves: a fine-tuning job runs in the wave after the job that trains its start model."""
+    waves: list[list[FitJob]] = []
+    done: set[str] = set()
+    pending = list(fits)
+    targets = {f.model_dir for f in fits}
+    while pending:
+        wave = [f for f in pending if f.init_model is None or f.init_model not in targets or f.init_model in done]
+        waves.append(wave)
+        done |= {f.model_dir for f in wave}
+        pending = [f for f in pending if f not in wave]
+    return waves
 
 
 def run_benchmark(
     protocol: Protocol,
-    data: str | os.PathLike,
+    data: str | os.PathLike | Mapping[str, str | os.PathLike],
     out: str | os.PathLike,
     methods: Sequence[str | tuple[str, str | None, dict[str, Any]]],
     method_configs: Mapping[str, Mapping[str, Any]] | None = None,
@@ -181,20 +203,21 @@ def run_benchmark(
     models: str | os.PathLike | None = None,
     isolated: bool = True,
 ) -> RunResult:
-    """Run (or resume) a protocol for the method rows; see the module docstring. With `fit_only` only the
+    """Run (or resume) a protocol for the method rows; see the module docstring. `data` is a data root, or
+    data variants by name (`default` for cells and rows that name none). With `fit_only` only the
     training jobs run. `models` is the model store (default RUN/models). `isolated` False runs methods in
     this process (debugging only: every result says so)."""
     files = RunFiles(Path(out).resolve())
     store = Path(models).resolve() if models else files.models
     specs = resolve_methods(list(methods), protocol, method_configs or {})
-    index = DataIndex(data)
-    plan = make_plan(protocol, specs, index, files, store, device, isolated)
+    indexes = data_indexes(data)
+    plan = make_plan(protocol, specs, indexes, files, store, device, isolated)
     if not plan.jobs:
         raise ConfigError(f"protocol {protocol.name}: none of its test scenes is in {data} (missing: {plan.missing})")
-    _check_inputs(specs, index, plan)
+    _check_inputs(indexes, plan)
     for lost in plan.missing:
         log.warning("protocol %s, cell %s: no %s/%s samples of split(s) %s in %s", protocol.name, lost["cell"], lost["dataset"], lost["scene"], lost["splits"], data)
-    resolved = _resolved_config(protocol, specs, index, plan, isolated)
+    resolved = _resolved_config(protocol, specs, indexes, plan, isolated)
     run_info = {"versions": versions(), "device": device_info(device)}
     if not fit_only:
         check_run_config(files, resolved, overwrite)
@@ -206,10 +229,15 @@ def run_benchmark(
 
     todo_fits = [f for f in plan.fit_jobs if not (Path(f.model_dir) / FIT_DONE).exists()]
     fits_failed: dict[str, str] = {}
-    for outcome in _progress(map_tasks(execute_fit, todo_fits, executor, resources=_resources(device)), len(todo_fits), "training", progress):
-        if not outcome.ok:
-            fits_failed[outcome.item.model_dir] = f"{type(outcome.exception).__name__}: {outcome.exception}"
-            log.error("training %s for cell %s failed:\n%s", outcome.item.method.label, outcome.item.cell, outcome.traceback)
+    for wave in fit_waves(todo_fits):
+        blocked = [f for f in wave if f.init_model in fits_failed]
+        for fit in blocked:
+            fits_failed[fit.model_dir] = f"its start model failed to train ({fits_failed[fit.init_model]})"
+        runnable = [f for f in wave if f not in blocked]
+        for outcome in _progress(map_tasks(execute_fit, runnable, executor, resources=_resources(device)), len(runnable), "training", progress):
+            if not outcome.ok:
+                fits_failed[outcome.item.model_dir] = f"{type(outcome.exception).__name__}: {outcome.exception}"
+                log.error("training %s for cell %s failed:\n%s", outcome.item.method.label, outcome.item.cell, outcome.traceback)
     result = RunResult(files.root, pd.DataFrame(), {}, 0, 0, len(todo_fits) - len(fits_failed), len(plan.fit_jobs) - len(todo_fits), fits_failed)
     if fit_only:
         return result
@@ -232,7 +260,8 @@ def run_benchmark(
         "missing_tests": plan.missing,
         "jobs": [j.key for j in plan.jobs],
     }
-    write_json_atomic(files.config, {"resolved": resolved, "run": run, "protocol_source": protocol.source, "data": str(index.root.resolve()), "models": str(store), "evaluation": protocol.evaluation.to_dict(), "failed_jobs": failed_jobs, **run_info})
+    roots = {name: str(index.root.resolve()) for name, index in indexes.items()}
+    write_json_atomic(files.config, {"resolved": resolved, "run": run, "protocol_source": protocol.source, "data": roots.get(DEFAULT_DATA, next(iter(roots.values()))), "data_roots": roots, "models": str(store), "evaluation": protocol.evaluation.to_dict(), "failed_jobs": failed_jobs, **run_info})
     result.results, result.summary = score_run(files, protocol.evaluation, executor, records=[j.record() for j in plan.jobs], failed=failed_jobs)
     return result
 
@@ -267,7 +296,7 @@ def score_run(
         if unfinished:
             raise NotFoundError(f"{files.root}: {len(unfinished)} job(s) have no predictions yet (an interrupted run): finish it with `i2pbench run` first")
         records = job_records(files, keys)
-    results = score_jobs(records, config["data"], files.root, evaluation, executor, failed)
+    results = score_jobs(records, files.root, evaluation, executor, failed)
     summary = run_summary(config["run"], results, evaluation, {"versions": config["versions"], "device": config["device"], "jobs": {"total": len(config["run"]["jobs"]), "failed_training": len(failed)}})
     target = RunFiles(out) if out is not None else files
     target.root.mkdir(parents=True, exist_ok=True)

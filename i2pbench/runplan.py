@@ -43,7 +43,7 @@ class DataIndex:
     """Sample ids per (dataset, scene) and split of a data root, read from the id columns only."""
 
     def __init__(self, root: str | os.PathLike):
-        self.root = Path(root)
+        self.root = Path(root).resolve()
         self.ids: dict[tuple[str, str], dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
         self.parts: dict[tuple[str, str], list[Path]] = defaultdict(list)
         for part in find_parts(self.root):
@@ -113,6 +113,7 @@ class MethodSpec:
     cls: type[Method]
     config: dict[str, Any]
     fingerprint: dict[str, Any]
+    data: str = ""  # the data variant the row runs on ("" = the cell's)
 
     @property
     def uses_ground_truth(self) -> bool:
@@ -135,7 +136,15 @@ class MethodSpec:
             "uses_ground_truth": self.uses_ground_truth,
             "needs_training": self.needs_training,
             "inputs": sorted(self.cls.inputs),
+            "data": self.data,
         }
+
+    def in_cell(self, overrides: Mapping[str, Any]) -> MethodSpec:
+        """This row with a cell's own config overrides (`[[cells]] methods.NAME = {...}`), checked."""
+        if not overrides:
+            return self
+        method = create_method(self.name, {**self.config, **overrides})
+        return dataclasses.replace(self, config=to_mapping(method.config))
 
     def training_key(self) -> dict[str, Any]:
         """What decides this row's trained model: the class, the training fields of the config, the fingerprint."""
@@ -190,13 +199,14 @@ def resolve_methods(rows: Sequence[str | tuple[str, str | None, dict[str, Any]]]
         raise ConfigError(f"config overrides for method row(s) not being run: {stray}")
     specs = []
     for label, name, config in parsed:
+        data = ""
         if name is None and label in protocol.variants:
             variant = dict(protocol.variants[label])
-            name, config = variant.pop("method"), variant
+            name, data, config = variant.pop("method"), variant.pop("data", ""), variant
         name = name or label
         values = {**protocol.methods.get(name, {}), **config, **overrides.get(label, {})}
         method = create_method(name, values)
-        specs.append(MethodSpec(label, name, type(method), to_mapping(method.config), method.fingerprint()))
+        specs.append(MethodSpec(label, name, type(method), to_mapping(method.config), method.fingerprint(), data))
     return specs
 
 
@@ -230,6 +240,7 @@ class FitJob:
     isolated: bool = True
     preload: tuple[str, ...] = ()  # modules the isolation zygote imports once
     hidden_paths: tuple[str, ...] = ()  # paths an isolated method must not find in its environment
+    init_model: str | None = None  # the model this training starts from (a fine-tune cell's `init_from`)
 
 
 @dataclass(frozen=True)
@@ -258,6 +269,7 @@ class Job:
             "key": self.key, "label": self.method.label, "method": self.method.describe(), "privileged": self.method.uses_ground_truth,
             "cell": self.cell, "test": to_mapping(self.test), "prior": to_mapping(self.prior), "prior_seed": self.prior_seed,
             "main": self.main, "device": self.device, "isolated": self.isolated and not self.method.uses_ground_truth, "model": self.model_dir and Path(self.model_dir).name,
+            "data": self.data,
         }  # fmt: skip
 
 
@@ -302,45 +314,64 @@ def training_selection(train: Sequence[Selection], index: DataIndex, cap: int) -
     return tuple((d, s, tuple(i for i in ids if i in chosen)) for d, s, ids in per_scene if chosen.intersection(ids))
 
 
-def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], index: DataIndex, files: RunFiles, models: Path, device: str = "cpu", isolated: bool = True) -> Plan:
+DEFAULT_DATA = "default"
+
+
+def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[str, DataIndex], files: RunFiles, models: Path, device: str = "cpu", isolated: bool = True) -> Plan:
     """Expand the protocol over the data into fit and prediction jobs, each keyed by a hash of what
-    decides its output. A fit job's key holds the method's training key (inference-only config fields
-    left out), the training samples and their data hashes, the seed and the version; its model lives in
-    `models/<method>/<key>/`. A prediction job's key holds the method row's whole description, its
-    model's key, the test samples and their data hashes, the prior level and seed, isolation and the
-    version: never the evaluation settings, so a changed threshold re-scores without predicting."""
-    tests, missing = {}, []
+    decides its output. `data` maps data variant names to their index (`DEFAULT_DATA` for the run's
+    default); a row's `data` wins over its cell's. A fit job's key holds the method's training key
+    (inference-only config fields left out, the cell's overrides in), the training samples and their data
+    hashes, the key of the model it starts from (`init_from`), the seed and the version; its model lives in
+    `models/<method>/<key>/`. A prediction job's key holds the method row's whole description, its model's
+    key, the test samples and their data hashes, the prior level and seed, isolation and the version:
+    never the evaluation settings, so a changed threshold re-scores without predicting."""
+
+    def index_of(method: MethodSpec | None, cell: Cell) -> DataIndex:
+        name = (method.data if method is not None else "") or cell.data or DEFAULT_DATA
+        if name not in data:
+            raise ConfigError(f"cell '{cell.name}'" + (f", row '{method.label}'" if method is not None and method.data else "") + f": no data variant '{name}'; the run has {sorted(data)} (give it as --data {name}=PATH)")
+        return data[name]
+
+    tests: dict[str, list[TestScene]] = {}
+    missing: list[dict[str, str]] = []
     for cell in protocol.cells:
-        tests[cell.name], lost = expand_tests(cell, index, protocol.samples.max_per_scene)
+        tests[cell.name], lost = expand_tests(cell, index_of(None, cell), protocol.samples.max_per_scene)
         missing += lost
     preload = tuple(sorted({m.cls.__module__ for m in methods}))
-    hidden = tuple(str(p) for p in (index.root, files.root, models))
+    hidden = tuple(str(p) for p in (*(index.root for index in data.values()), files.root, models))
     isolation = {"isolated": isolated, "preload": preload, "hidden_paths": hidden}
+    by_name = {c.name: c for c in protocol.cells}
     fit_jobs: dict[str, FitJob] = {}
     jobs = []
+
+    def fit_of(method: MethodSpec, cell: Cell) -> FitJob:
+        """The fit job of a row in a cell (and, for a fine-tune cell, of the cells it starts from)."""
+        spec, index = method.in_cell(cell.methods.get(method.name, {})), index_of(method, cell)
+        selections = training_selection(cell.train, index, protocol.samples.max_train)
+        if not selections:
+            raise ConfigError(f"cell '{cell.name}': no training samples in {index.root} for {[to_mapping(s) for s in cell.train]}")
+        source = fit_of(method, by_name[cell.init_from]) if cell.init_from else None
+        fit_key = parameters_key(
+            {"method": spec.training_key(), "selections": selections, "data": [index.fingerprint(d, s) for d, s, _ in selections], "init": source and source.key, "seed": protocol.prior.seed, "version": __version__}
+        )  # fmt: skip
+        model_dir = str(models / method.name / fit_key)
+        return fit_jobs.setdefault(fit_key, FitJob(fit_key, spec, protocol.name, cell.name, str(index.root), selections, model_dir, protocol.prior.seed, device, **isolation, init_model=source and source.model_dir))
+
     for method in methods:
         for cell in protocol.cells:
-            model_dir = None
-            if method.needs_training:
-                selections = training_selection(cell.train, index, protocol.samples.max_train)
-                if not selections:
-                    raise ConfigError(f"cell '{cell.name}': no training samples in {index.root} for {[to_mapping(s) for s in cell.train]}")
-                fit_key = parameters_key(
-                    {"method": method.training_key(), "selections": selections, "data": [index.fingerprint(d, s) for d, s, _ in selections], "seed": protocol.prior.seed, "version": __version__}
-                )
-                model_dir = str(models / method.name / fit_key)
-                fit_jobs.setdefault(fit_key, FitJob(fit_key, method, protocol.name, cell.name, str(index.root), selections, model_dir, protocol.prior.seed, device, **isolation))
-            for test in tests[cell.name]:
+            spec, index = method.in_cell(cell.methods.get(method.name, {})), index_of(method, cell)
+            model_dir = fit_of(method, cell).model_dir if method.needs_training else None
+            for test in (tests[cell.name] if index is index_of(None, cell) else expand_tests(cell, index, protocol.samples.max_per_scene)[0]):
                 for level in protocol.prior.levels:
-                    spec = {
-                        "method": method.describe(), "label": method.label, "model": model_dir and Path(model_dir).name, "cell": cell.name,
+                    key = parameters_key({
+                        "method": spec.describe(), "label": spec.label, "model": model_dir and Path(model_dir).name, "cell": cell.name,
                         "test_label": test.label, "dataset": test.dataset, "scene": test.scene, "sample_ids": test.sample_ids,
                         "data": index.fingerprint(test.dataset, test.scene), "prior": to_mapping(level), "prior_seed": protocol.prior.seed,
                         "isolated": isolated, "version": __version__,
-                    }  # fmt: skip
-                    key = parameters_key(spec)
+                    })  # fmt: skip
                     main = level == protocol.prior.main
-                    jobs.append(Job(key, method, cell.name, test, level, protocol.prior.seed, main, str(index.root), model_dir, str(files.job(key)), device, protocol.samples.time_limit_s, **isolation))
+                    jobs.append(Job(key, spec, cell.name, test, level, protocol.prior.seed, main, str(index.root), model_dir, str(files.job(key)), device, protocol.samples.time_limit_s, **isolation))
     return Plan(list(fit_jobs.values()), jobs, tests, missing)
 
 

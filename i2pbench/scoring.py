@@ -72,9 +72,11 @@ def _job_columns(record: dict[str, Any]) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _score_scene(task: tuple[str, str, list[dict[str, Any]], str, dict[str, Any], dict[str, str]]) -> list[dict[str, Any]]:
-    """The results rows of every job on one test scene: samples read once, poses from the cache or PnP."""
-    data, run_root, records, dataset, evaluation, failed = task
+def _score_scene(task: tuple[str, list[dict[str, Any]], dict[str, Any], dict[str, str]]) -> list[dict[str, Any]]:
+    """The results rows of every job on one test scene of one data root: samples read once, poses from
+    the cache or PnP."""
+    run_root, records, evaluation, failed = task
+    data, dataset = records[0]["data"], records[0]["test"]["dataset"]
     config = EvalConfig.from_dict(evaluation)
     files = RunFiles(Path(run_root))
     ids = sorted({sid for r in records for sid in r["test"]["sample_ids"]})
@@ -105,13 +107,14 @@ def _score_scene(task: tuple[str, str, list[dict[str, Any]], str, dict[str, Any]
     return rows
 
 
-def score_jobs(records: Sequence[dict[str, Any]], data: str | os.PathLike, run_root: Path, config: EvalConfig, executor: ExecutorConfig = ExecutorConfig(), failed: dict[str, str] | None = None) -> pd.DataFrame:
-    """Results of the jobs (their job.json records) under `config`: one row per (job, sample), with the
-    job's columns first. `failed` maps job keys to the message of a training failure."""
-    by_scene: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+def score_jobs(records: Sequence[dict[str, Any]], run_root: Path, config: EvalConfig, executor: ExecutorConfig = ExecutorConfig(), failed: dict[str, str] | None = None) -> pd.DataFrame:
+    """Results of the jobs (their job.json records, which name their data root) under `config`: one row
+    per (job, sample), with the job's columns first. `failed` maps job keys to the message of a training
+    failure."""
+    by_scene: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
     for record in records:
-        by_scene[(record["test"]["dataset"], record["test"]["scene"])].append(record)
-    tasks = [(str(data), str(run_root), group, dataset, config.to_dict(), failed or {}) for (dataset, _), group in sorted(by_scene.items())]
+        by_scene[(record["data"], record["test"]["dataset"], record["test"]["scene"])].append(record)
+    tasks = [(str(run_root), group, config.to_dict(), failed or {}) for _, group in sorted(by_scene.items())]
     rows = [row for outcome in map_tasks(_score_scene, tasks, executor) for row in outcome.result()]
     frame = results_frame(rows)
     front = list(_job_columns(records[0])) if records else []

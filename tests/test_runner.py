@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from i2pbench.cli import app
 from i2pbench.evaluate import RESULT_COLUMNS
 from i2pbench.geometry import transform
-from i2pbench.errors import ProtocolError, RunConfigError
+from i2pbench.errors import ConfigError, ProtocolError, RunConfigError
 from i2pbench.executor import ExecutorConfig
 from i2pbench.method import METHODS, Method, Prediction
 from i2pbench.predictions import read_predictions
@@ -376,3 +376,62 @@ def test_prior_noise_is_in_metres_on_rescaled_clouds(tmp_path):
         result = run_benchmark(load_protocol(tmp_path / f"{dataset}.toml"), root, tmp_path / f"run-{dataset}", ["identity-prior"], {})
         rte[dataset] = result.results.loc[result.results["prior_level"] == "main", "RTE"].to_numpy()
     assert np.allclose(rte["toy"], 0.2) and np.allclose(rte["toy4"], 0.2)
+
+
+@dataclass(frozen=True)
+class FineTuneConfig:
+    epochs: int = 1
+    counter: str = ""
+
+
+class FineTuned(Method):
+    """Writes what it started from and its epochs into its model."""
+
+    name = "fine-tuned"
+    Config = FineTuneConfig
+    needs_training = True
+
+    def fit(self, train_samples, config, workdir):
+        start = json.loads((config.init_from / "model.json").read_text()) if config.init_from else None
+        (workdir / "model.json").write_text(json.dumps({"cell": config.cell, "epochs": self.config.epochs, "start": start}))
+
+    def load(self, workdir):
+        self.model = json.loads((workdir / "model.json").read_text())
+
+    def predict(self, view, prior):
+        count(CounterConfig(self.config.counter), json.dumps(self.model, sort_keys=True).replace(" ", ""))
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior)
+
+
+METHODS.register(FineTuned)
+
+
+def test_a_fine_tune_cell_starts_from_the_named_cells_model_with_its_own_epochs(tmp_path, data):
+    text = protocol_file(tmp_path / "p.toml").read_text()
+    text = text.replace('name = "B"\n', 'name = "B"\ninit_from = "A"\nmethods = { fine-tuned = { epochs = 3 } }\n')
+    (tmp_path / "p.toml").write_text(text)
+    log = tmp_path / "calls"
+    result = run_benchmark(load_protocol(tmp_path / "p.toml"), data, tmp_path / "run", ["fine-tuned"], {"fine-tuned": {"counter": str(log)}})
+    assert result.fits_run == 2
+    answers = {json.dumps(json.loads(line), sort_keys=True) for line in log.read_text().split()}
+    assert answers == {
+        json.dumps({"cell": "A", "epochs": 1, "start": None}, sort_keys=True),
+        json.dumps({"cell": "B", "epochs": 3, "start": {"cell": "A", "epochs": 1, "start": None}}, sort_keys=True),
+    }
+    with pytest.raises(ProtocolError, match="init_from 'Z' is not a cell"):
+        (tmp_path / "bad.toml").write_text(text.replace('init_from = "A"', 'init_from = "Z"'))
+        load_protocol(tmp_path / "bad.toml")
+
+
+def test_rows_and_cells_take_their_data_from_named_variants(tmp_path, data):
+    other = write_toy(tmp_path / "other", dataset="toy")
+    text = protocol_file(tmp_path / "p.toml").read_text() + '\n[variants.on-other]\nmethod = "identity-prior"\ndata = "other"\n'
+    (tmp_path / "p.toml").write_text(text)
+    protocol = load_protocol(tmp_path / "p.toml")
+    result = run_benchmark(protocol, {"default": data, "other": other}, tmp_path / "run", ["identity-prior", "on-other"])
+    rows = result.results
+    assert len(rows[rows["method"] == "on-other"]) == len(rows[rows["method"] == "identity-prior"]) == 2 * N_TEST
+    jobs = {json.loads(p.read_text())["data"] for p in (tmp_path / "run" / "jobs").glob("*/job.json")}
+    assert jobs == {str(data.resolve()), str(other.resolve())}
+    with pytest.raises(ConfigError, match="no data variant 'other'"):
+        run_benchmark(protocol, data, tmp_path / "run2", ["on-other"])

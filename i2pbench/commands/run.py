@@ -47,6 +47,24 @@ def load_run_inputs(protocol: str, methods: str, sets: list[str] | None, max_sam
     return proto, parse_method_rows(methods), parse_assignments(sets or [])
 
 
+DATA_HELP = "Data root (DATA/<dataset>/<scene>/part-*.parquet), or a named data variant NAME=ROOT (repeatable) for cells and rows that ask for one; an unnamed root is the default."
+
+
+def parse_data(values: list[str]) -> dict[str, Path]:
+    """`--data` values as data variants by name (an unnamed root is `default`)."""
+    from ..errors import ConfigError
+    from ..runplan import DEFAULT_DATA
+
+    roots: dict[str, Path] = {}
+    for value in values:
+        name, sep, root = value.partition("=")
+        name, root = (name, root) if sep and not Path(value).exists() else (DEFAULT_DATA, value)
+        if name in roots:
+            raise ConfigError(f"--data: two roots for the data variant '{name}'")
+        roots[name] = Path(root)
+    return roots
+
+
 def executor_config(executor: str, workers: int, address: Optional[str]):
     """The ExecutorConfig of the options (ConfigError naming a bad value)."""
     from ..config import from_mapping
@@ -89,7 +107,7 @@ def print_summary(summary: dict[str, Any]) -> None:
 def main(
     protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
     methods: str = typer.Option(..., "--methods", help=METHODS_HELP),
-    data: Path = typer.Option(..., "--data", help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
+    data: list[str] = typer.Option(..., "--data", help=DATA_HELP),
     out: Path = typer.Option(..., "--out", help="The RUN folder (created; a rerun resumes it)."),
     executor: str = typer.Option("local", "--executor", help=EXECUTOR_HELP),
     workers: int = typer.Option(1, "--workers", help="Worker processes (process), or CPUs of the private local Ray (ray)."),
@@ -111,7 +129,7 @@ def main(
     from ..runner import run_benchmark
 
     proto, rows, overrides = load_run_inputs(protocol, methods, set_, max_samples, prior_noise, prior_sweep)
-    result = run_benchmark(proto, data, out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
+    result = run_benchmark(proto, parse_data(data), out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
     print_summary(result.summary)
     for model, message in result.fits_failed.items():
         typer.secho(f"training failed ({model}): {message}", fg="red")

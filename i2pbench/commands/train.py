@@ -7,13 +7,13 @@ from typing import Optional
 
 import typer
 
-from .run import EXECUTOR_HELP, METHODS_HELP, PROTOCOL_HELP, executor_config, load_run_inputs
+from .run import DATA_HELP, EXECUTOR_HELP, METHODS_HELP, PROTOCOL_HELP, executor_config, load_run_inputs, parse_data
 
 
 def main(
     protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
     methods: str = typer.Option(..., "--methods", help=METHODS_HELP),
-    data: Path = typer.Option(..., "--data", help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
+    data: list[str] = typer.Option(..., "--data", help=DATA_HELP),
     out: Path = typer.Option(..., "--out", help="The RUN folder; models go to RUN/models/<method>/<key>/ unless --models says otherwise."),
     executor: str = typer.Option("local", "--executor", help=EXECUTOR_HELP),
     workers: int = typer.Option(1, "--workers", help="Worker processes (process), or CPUs of the private local Ray (ray)."),
@@ -30,7 +30,7 @@ def main(
     from ..runner import run_benchmark
 
     proto, rows, overrides = load_run_inputs(protocol, methods, set_, None, None, None)
-    result = run_benchmark(proto, data, out, rows, overrides, executor=executor_config(executor, workers, address), device=device, fit_only=True, progress=progress, models=models, isolated=not in_process)
+    result = run_benchmark(proto, parse_data(data), out, rows, overrides, executor=executor_config(executor, workers, address), device=device, fit_only=True, progress=progress, models=models, isolated=not in_process)
     for model, message in result.fits_failed.items():
         typer.secho(f"training failed ({model}): {message}", fg="red")
     typer.echo(f"models: {result.fits_run} trained, {result.fits_skipped} already trained, {len(result.fits_failed)} failed, under {models or out / 'models'}")
