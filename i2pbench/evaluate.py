@@ -4,7 +4,9 @@ Used by `i2pbench evaluate`, by the benchmark's scoring stage (`i2pbench.scoring
 - `pose_of(prediction, K, config)` -> the pose a prediction is scored with (its own, or PnP-RANSAC);
 - `score_sample(sample, prediction, config, pose=None)` -> one results row (dict);
 - `score_predictions(samples, predictions, config)` -> results DataFrame.
-Metric definitions follow 2D3D-MATR (docs/metrics.md, REFERENCE.md section 2); `definitions(config)` names them.
+Metric definitions follow 2D3D-MATR by default (docs/metrics.md, REFERENCE.md section 2); `EvalConfig` selects the
+named variants other papers use (Euler-sum RRE, RR on RTE and RRE, pair means, per-method RR thresholds);
+`definitions(config)` names the ones in force.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import math
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -21,7 +23,7 @@ from tqdm import tqdm
 
 import cv2
 
-from .config import from_mapping
+from .config import check_choice, from_mapping
 from .errors import DataError
 from .geometry import is_rigid, seed_for
 from .metrics import (
@@ -29,6 +31,7 @@ from .metrics import (
     inlier_ratio_depth_only,
     inlier_ratio_px,
     metric_scale,
+    euler_sum_error_deg,
     registration_rmse,
     rotation_error_deg,
     translation_error,
@@ -47,18 +50,33 @@ STATUSES = {
     "invalid_pose": "the given T_cam_from_cloud is not a rigid transform",
 }
 RESULT_COLUMNS = [
-    "sample_id", "dataset", "scene", "split", "IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "RMSE", "RRE", "RTE",
+    "sample_id", "dataset", "scene", "split", "IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "RMSE", "RRE", "RRE_euler", "RTE",
     "n_corr", "IR_no_depth_share", "n_pnp_inliers", "pose_source", "status", "message", "rr_threshold", "runtime_s",
 ]  # fmt: skip
 SCENE_MEAN_METRICS = ("IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "IR_no_depth_share")
+# The metric variants (EvalConfig fields) and what each value means; the first value of each is MATR's.
+RRE_DEFINITIONS = {
+    "geodesic": "the geodesic angle arccos((trace(R_est^T R_gt) - 1) / 2) (2D3D-MATR)",
+    "euler_sum": "the sum of the absolute Euler angles ('xzy', degrees) of R_est^T R_gt (DeepI2P/CorrI2P/CoFiI2P)",
+}
+RR_DEFINITIONS = {"rmse": "RMSE below a threshold (2D3D-MATR)", "rte_rre": "RTE and RRE both below thresholds (KITTI methods, e.g. CorrI2P)"}
+AVERAGINGS = {"scene_then_dataset": "means over scenes, each scene a mean over its samples (2D3D-MATR)", "pairs": "means over all pairs (samples) of the block"}
 
 
 @dataclass
 class EvalConfig:
-    """Thresholds and pose-estimation settings of an evaluation. Unknown keys in `from_dict` are errors."""
+    """Thresholds, metric variants and pose-estimation settings of an evaluation. Unknown keys in
+    `from_dict` are errors. The variants (`rre_definition`, `rr_definition`, `averaging`,
+    `rr_threshold_by_method`) default to 2D3D-MATR's definitions."""
 
-    rr_threshold: float = 0.05  # metres, RMSE below it = registered
+    rr_threshold: float = 0.05  # metres, RMSE below it = registered (rr_definition "rmse")
     rr_threshold_by_dataset: dict[str, float] = field(default_factory=dict)  # per-dataset override
+    rr_threshold_by_method: dict[str, float] = field(default_factory=dict)  # method row label -> metres, over all else
+    rre_definition: Literal["geodesic", "euler_sum"] = "geodesic"  # what the RRE of summaries and RR means
+    rr_definition: Literal["rmse", "rte_rre"] = "rmse"  # registered = RMSE < threshold, or RTE and RRE below theirs
+    rr_rte_m: float = 2.0  # rr_definition "rte_rre": RTE below this many metres ...
+    rr_rre_deg: float = 5.0  # ... and RRE below this many degrees
+    averaging: Literal["scene_then_dataset", "pairs"] = "scene_then_dataset"  # dataset and overall blocks
     ir_radius_m: float = 0.05  # 3D acceptance radius of IR
     ir_depth_limit_m: float = 6.0  # IR: a pixel whose depth is beyond this is an outlier (2D3D-MATR: 6 m)
     ir_px_radius: float = 8.0  # pixel acceptance radius of IR_px
@@ -73,9 +91,15 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if self.pnp_setting not in SETTINGS:
             raise ValueError(f"pnp_setting must be one of {SETTINGS}, got {self.pnp_setting!r}")
-        for name in ("rr_threshold", "ir_radius_m", "ir_px_radius", "ir_depth_limit_m"):
+        for name, choices in (("rre_definition", RRE_DEFINITIONS), ("rr_definition", RR_DEFINITIONS), ("averaging", AVERAGINGS)):
+            check_choice(name, getattr(self, name), tuple(choices))
+        for name in ("rr_threshold", "ir_radius_m", "ir_px_radius", "ir_depth_limit_m", "rr_rte_m", "rr_rre_deg"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("rr_threshold_by_dataset", "rr_threshold_by_method"):
+            bad = {k: v for k, v in getattr(self, name).items() if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0}
+            if bad:
+                raise ValueError(f"{name}: thresholds must be positive numbers of metres, got {bad}")
         if not 0 < self.ci_level < 1 or self.bootstrap_samples < 0:
             raise ValueError("ci_level must be in (0, 1) and bootstrap_samples >= 0")
         self.pose_config()  # validates min_correspondences
@@ -88,9 +112,19 @@ class EvalConfig:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    def rr_threshold_for(self, dataset: str) -> float:
-        """The RMSE threshold of RR for a dataset (its override, else `rr_threshold`)."""
+    def rr_threshold_for(self, dataset: str, method: str | None = None) -> float:
+        """The metres threshold of RR for a method row on a dataset: the method's override, else (rule
+        "rmse") the dataset's override or `rr_threshold`, (rule "rte_rre") `rr_rte_m`."""
+        if method is not None and method in self.rr_threshold_by_method:
+            return float(self.rr_threshold_by_method[method])
+        if self.rr_definition == "rte_rre":
+            return float(self.rr_rte_m)
         return float(self.rr_threshold_by_dataset.get(dataset, self.rr_threshold))
+
+    @property
+    def rre_column(self) -> str:
+        """The per-sample column holding the RRE in force (`RRE`, MATR's geodesic angle, or `RRE_euler`)."""
+        return "RRE_euler" if self.rre_definition == "euler_sum" else "RRE"
 
     def pose_config(self) -> PoseConfig:
         """The PnP-RANSAC configuration this evaluation estimates poses with."""
@@ -145,13 +179,13 @@ def check_ground_truth(sample: Sample) -> None:
         raise DataError(f"sample {sample.sample_id}: its ground-truth T_cam_from_cloud is not a finite rigid transform (the data is at fault, not the method; `i2pbench validate` finds such samples)")
 
 
-def _base_row(sample: Sample, config: EvalConfig) -> dict[str, Any]:
+def _base_row(sample: Sample, config: EvalConfig, method: str | None) -> dict[str, Any]:
     nan = float("nan")
     return {
         "sample_id": sample.sample_id, "dataset": sample.dataset, "scene": sample.scene, "split": sample.split,
-        "IR": nan, "IR_depth": nan, "IR_px": nan, "FMR": nan, "FMR_px": nan, "RR": 0.0, "RMSE": nan, "RRE": nan, "RTE": nan,
-        "n_corr": 0, "IR_no_depth_share": nan, "n_pnp_inliers": -1, "pose_source": "none",
-        "status": "", "message": "", "rr_threshold": config.rr_threshold_for(sample.dataset), "runtime_s": nan,
+        "IR": nan, "IR_depth": nan, "IR_px": nan, "FMR": nan, "FMR_px": nan, "RR": 0.0, "RMSE": nan, "RRE": nan,
+        "RRE_euler": nan, "RTE": nan, "n_corr": 0, "IR_no_depth_share": nan, "n_pnp_inliers": -1, "pose_source": "none",
+        "status": "", "message": "", "rr_threshold": config.rr_threshold_for(sample.dataset, method), "runtime_s": nan,
     }  # fmt: skip
 
 
@@ -178,23 +212,30 @@ def _zero_correspondence_metrics(row: dict[str, Any], sample: Sample) -> None:
     row["IR_px"], row["FMR_px"] = 0.0, 0.0
 
 
-def _pose_metrics(row: dict[str, Any], sample: Sample, T_est: np.ndarray) -> None:
+def _pose_metrics(row: dict[str, Any], sample: Sample, T_est: np.ndarray, config: EvalConfig) -> None:
+    """RMSE, both RREs and RTE of an estimated pose, and RR by the rule in force (`rr_threshold` is the
+    row's metres threshold: on RMSE, or on RTE beside `rr_rre_deg` on the RRE in force)."""
     scale = metric_scale(sample)
     T_gt = sample.T_cam_from_cloud
     row["RMSE"] = registration_rmse(sample.points, T_gt, T_est, scale)
     row["RRE"] = rotation_error_deg(T_gt, T_est)
+    row["RRE_euler"] = euler_sum_error_deg(T_gt, T_est)
     row["RTE"] = translation_error(T_gt, T_est, scale)
-    row["RR"] = float(row["RMSE"] < row["rr_threshold"])
+    if config.rr_definition == "rte_rre":
+        row["RR"] = float(row["RTE"] < row["rr_threshold"] and row[config.rre_column] < config.rr_rre_deg)
+    else:
+        row["RR"] = float(row["RMSE"] < row["rr_threshold"])
 
 
-def score_sample(sample: Sample, prediction: Prediction | None, config: EvalConfig, pose: PoseRecord | None = None) -> dict[str, Any]:
-    """The results row of one sample. No prediction, or one whose status is not `ok`, is a failed
+def score_sample(sample: Sample, prediction: Prediction | None, config: EvalConfig, pose: PoseRecord | None = None, method: str | None = None) -> dict[str, Any]:
+    """The results row of one sample (of the method row `method`, whose RR threshold
+    `rr_threshold_by_method` may set). No prediction, or one whose status is not `ok`, is a failed
     registration with IR = IR_px = 0. Otherwise: correspondence metrics, then pose metrics from `pose`
     (computed by `pose_of` when not given, e.g. from a cache). Without correspondences IR/IR_px/FMR are
     NaN when a pose is given (a pose-only method) and 0 otherwise. `runtime_s` is the prediction's
     runtime plus the PnP seconds; `time_<stage>_s` are its timings and `time_pose_s`."""
     check_ground_truth(sample)
-    row = _base_row(sample, config)
+    row = _base_row(sample, config, method)
     if prediction is None or prediction.status != "ok":
         _zero_correspondence_metrics(row, sample)
         row["status"] = "missing" if prediction is None else prediction.status
@@ -216,7 +257,7 @@ def score_sample(sample: Sample, prediction: Prediction | None, config: EvalConf
     if pose.status != "ok":
         row["status"], row["message"] = pose.status, pose.message
         return row
-    _pose_metrics(row, sample, pose.T)
+    _pose_metrics(row, sample, pose.T, config)
     row["status"] = "ok"
     return row
 
@@ -230,29 +271,69 @@ def results_frame(rows: Iterable[dict[str, Any]]) -> pd.DataFrame:
     return frame[RESULT_COLUMNS + extras].sort_values("sample_id", kind="stable").reset_index(drop=True)
 
 
-def score_predictions(samples: Iterable[Sample], predictions: Mapping[str, Prediction], config: EvalConfig, progress: bool = False) -> pd.DataFrame:
-    """Results of every sample against `predictions` (sample id -> `Prediction`); a sample without a
-    prediction counts as a failed registration (`missing`)."""
-    rows = [score_sample(sample, predictions.get(sample.sample_id), config) for sample in tqdm(samples, desc="scoring", unit="sample", disable=not progress)]
+def score_predictions(samples: Iterable[Sample], predictions: Mapping[str, Prediction], config: EvalConfig, progress: bool = False, method: str | None = None) -> pd.DataFrame:
+    """Results of every sample against `predictions` (sample id -> `Prediction`) of the method row
+    `method`; a sample without a prediction counts as a failed registration (`missing`)."""
+    rows = [score_sample(sample, predictions.get(sample.sample_id), config, method=method) for sample in tqdm(samples, desc="scoring", unit="sample", disable=not progress)]
     return results_frame(rows)
 
 
+def variant_text(config: EvalConfig) -> str:
+    """One sentence naming the metric variant in force: MATR's definitions, or each field that departs
+    from them (`rre_definition`, `rr_definition`, `averaging`, `rr_threshold_by_method`)."""
+    changed = []
+    if config.rre_definition != "geodesic":
+        changed.append(f"rre_definition = {config.rre_definition} (RRE: {RRE_DEFINITIONS[config.rre_definition]})")
+    if config.rr_definition != "rmse":
+        changed.append(f"rr_definition = {config.rr_definition} (RR: RTE < {config.rr_rte_m} m and RRE < {config.rr_rre_deg} deg)")
+    if config.averaging != "scene_then_dataset":
+        changed.append(f"averaging = {config.averaging} (dataset and overall values: {AVERAGINGS[config.averaging]})")
+    if config.rr_threshold_by_method:
+        changed.append(f"rr_threshold_by_method = {config.rr_threshold_by_method} (metres, per method row)")
+    if not changed:
+        return "2D3D-MATR definitions (RRE geodesic, RR on RMSE, scene-then-dataset means, one RR threshold for every method)."
+    return "Not all 2D3D-MATR's: " + "; ".join(changed) + "."
+
+
+def _rr_definition(config: EvalConfig) -> str:
+    by_method = f"; per method row: {config.rr_threshold_by_method} m" if config.rr_threshold_by_method else ""
+    if config.rr_definition == "rte_rre":
+        return f"Registration recall (rr_definition 'rte_rre'): 1 if RTE < {config.rr_rte_m} m{by_method} and RRE < {config.rr_rre_deg} deg (RRE as defined under RRE; the RMSE thresholds rr_threshold and rr_threshold_by_dataset are not used)"
+    per_dataset = f" (per dataset: {config.rr_threshold_by_dataset})" if config.rr_threshold_by_dataset else ""
+    return f"Registration recall (rr_definition 'rmse', 2D3D-MATR): 1 if RMSE < {config.rr_threshold} m{per_dataset}{by_method}"
+
+
+def _averaging(config: EvalConfig) -> str:
+    if config.averaging == "pairs":
+        return "Averaging 'pairs': scene blocks are means over the scene's samples; dataset and overall blocks are means over ALL their samples (pairs), not over scenes (RRE/RTE over the registered ones); *_pairs keys: the same means."
+    return "Averaging 'scene_then_dataset' (2D3D-MATR): scene blocks are means over the scene's samples; dataset and overall blocks are means over scenes (a scene with no value for a metric, e.g. no registered pair for RRE, is left out); *_pairs keys: means over all samples of the block."
+
+
 def definitions(config: EvalConfig) -> dict[str, str]:
-    """Text definition of every reported metric with the thresholds in use (written to summary.json)."""
-    rr = f"{config.rr_threshold} m" + (f" (per dataset: {config.rr_threshold_by_dataset})" if config.rr_threshold_by_dataset else "")
+    """Text definition of every reported metric with the thresholds and the metric variant in force
+    (written to summary.json; reports print them in their captions)."""
     pose = config.pose_config()
+    geodesic = "arccos((trace(R_est^T R_gt) - 1) / 2) in degrees (both rotations projected onto SO(3) first)"
+    rre = (
+        f"Relative rotation error (rre_definition 'euler_sum'): {RRE_DEFINITIONS['euler_sum']}; the per-sample column RRE_euler (column RRE keeps MATR's geodesic {geodesic})"
+        if config.rre_definition == "euler_sum"
+        else f"Relative rotation error (rre_definition 'geodesic', 2D3D-MATR): {geodesic}; the per-sample column RRE (RRE_euler: the Euler-angle sum)"
+    )
+    statistic = "pair-mean" if config.averaging == "pairs" else "scene-mean"
+    resampled = "all samples of the block as one group" if config.averaging == "pairs" else "samples within each scene"
     return {
+        "variant": variant_text(config),
         "IR": f"Inlier ratio (2D3D-MATR): each predicted pixel is lifted to 3D with the image's own GT depth at its nearest pixel, each predicted cloud point is moved into the camera by the GT pose; inlier if their distance < {config.ir_radius_m} m; the ratio is over ALL correspondences, so a pixel outside the image, without depth or with depth beyond {config.ir_depth_limit_m} m is an outlier. NaN for samples without depth.",
         "IR_depth": "Depth-only inlier ratio (not MATR's): as IR but over only the correspondences whose pixel is in the image with depth (any depth); the share left out is IR_no_depth_share.",
         "IR_px": f"Pixel inlier ratio: share of ALL correspondences whose pixel lies in the image and whose cloud point, projected with the GT pose, lands within {config.ir_px_radius} px of it (the IR of samples without depth, e.g. KITTI).",
         "FMR": f"Feature matching recall: 1 if IR >= {config.fmr_threshold} (FMR_px: the same on IR_px).",
         "RMSE": "sqrt(mean over ALL cloud points p of ||T_gt p - T_est p||^2), metres (cloud_scale undone); block values average the pairs with a pose.",
-        "RR": f"Registration recall: 1 if RMSE < {rr}; a failed registration (missing prediction, fewer than {config.min_correspondences} correspondences without a given pose, PnP failure, invalid pose) counts 0.",
-        "RRE": "Relative rotation error arccos((trace(R_est^T R_gt) - 1) / 2) in degrees (both rotations projected onto SO(3) first), averaged over registered pairs (RR = 1) only; RRE_all: over all pairs with a pose.",
+        "RR": f"{_rr_definition(config)}; a failed registration (missing prediction, fewer than {config.min_correspondences} correspondences without a given pose, PnP failure, invalid pose) counts 0.",
+        "RRE": f"{rre}; averaged over registered pairs (RR = 1) only; RRE_all: over all pairs with a pose.",
         "RTE": "Relative translation error ||t_gt - t_est|| in metres, averaged over registered pairs only; RTE_all: over all pairs with a pose.",
         "pose": f"When a prediction gives no pose: cv2.solvePnPRansac, setting '{pose.setting}' ({'P3P minimal solver' if pose.setting == 'reference' else 'USAC, MAGSAC++ score'}), {pose.iterations} iterations, {pose.reprojection_px} px, confidence {pose.confidence}, LM refinement on inliers: {pose.refine}; seeded per sample from seed {config.seed}.",
         "no_correspondences": "A sample answered with neither correspondences nor a pose, or missing from the predictions, has IR = IR_px = FMR = 0; a pose-only answer has them NaN (left out of means).",
-        "averaging": "Scene blocks: means over the scene's samples. Dataset and overall blocks: means over scenes (a scene with no value for a metric, e.g. no registered pair for RRE, is left out); *_pairs keys: means over all samples of the block.",
-        "ci": f"RR_ci, IR_ci, IR_px_ci: {int(config.ci_level * 100)}% percentile intervals of the block's scene-mean statistic from {config.bootstrap_samples} bootstrap resamples of samples within each scene (seed {config.seed}).",
+        "averaging": _averaging(config),
+        "ci": f"RR_ci, IR_ci, IR_px_ci: {int(config.ci_level * 100)}% percentile intervals of the block's {statistic} statistic from {config.bootstrap_samples} bootstrap resamples of {resampled} (seed {config.seed}).",
         "n_failed": "Samples whose status is not 'ok' (no pose could be scored). Statuses: " + "; ".join(f"{k}: {v}" for k, v in STATUSES.items()),
     }

@@ -32,6 +32,14 @@ def rotation_error_deg(T_gt: np.ndarray, T_est: np.ndarray) -> float:
     return float(np.degrees((est.inv() * gt).magnitude()))
 
 
+def euler_sum_error_deg(T_gt: np.ndarray, T_est: np.ndarray) -> float:
+    """RRE as DeepI2P and CorrI2P score it: the sum of the absolute Euler angles ('xzy', extrinsic, in
+    degrees) of the relative rotation R_est^T R_gt (the rotation of T_est^-1 T_gt); both rotations are
+    projected onto SO(3) first, as for `rotation_error_deg`."""
+    gt, est = Rotation.from_matrix(T_gt[:3, :3]), Rotation.from_matrix(T_est[:3, :3])
+    return float(np.abs((est.inv() * gt).as_euler("xzy", degrees=True)).sum())
+
+
 def translation_error(T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:
     """RTE: ||t_gt - t_est|| in metres (`scale` = metres per stored unit)."""
     return float(np.linalg.norm(T_gt[:3, 3] - T_est[:3, 3]) * scale)

@@ -97,7 +97,7 @@ def _score_scene(task: tuple[str, str, list[dict[str, Any]], str, dict[str, Any]
             if prediction is not None and prediction.status == "ok" and pose is None:
                 pose = poses[sid] = pose_of(prediction, sample.intrinsics, config)
                 fresh = True
-            row = score_sample(sample, prediction, config, pose)
+            row = score_sample(sample, prediction, config, pose, method=record["label"])
             row["gt_near_identity"] = is_near_identity(sample.T_cam_from_cloud, translation=0.01 / metric_scale(sample))
             rows.append({**columns, **row})
         if fresh and key not in failed:
@@ -141,11 +141,12 @@ def evaluate_data(
     scenes=None,
     splits=None,
     progress: bool = False,
+    method: str | None = None,
 ) -> tuple[pd.DataFrame, dict[str, Any], list[str]]:
-    """Score a predictions file against the selected samples of a data root: (results, summary, ids of
-    predictions that match no selected sample)."""
+    """Score a predictions file (of the method row `method`, for `rr_threshold_by_method`) against the
+    selected samples of a data root: (results, summary, ids of predictions that match no selected sample)."""
     predictions = read_predictions(predictions_path)
     reader = SampleReader(data, datasets=datasets, scenes=scenes, splits=splits)
-    results = score_predictions(reader, predictions, config, progress=progress)
+    results = score_predictions(reader, predictions, config, progress=progress, method=method)
     unmatched = sorted(set(predictions) - set(results["sample_id"]))
     return results, summarize(results, config), unmatched

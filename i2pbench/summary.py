@@ -1,7 +1,8 @@
 """Summaries of scored results, built in one place: per scene (means over its samples), per dataset and
-overall (means over scenes, as 2D3D-MATR averages), with pair means, seeded bootstrap intervals, counts
-and the metric definitions; `run_summary` adds what a benchmark RUN knows (methods, cells, prior sweep,
-failures, leak flags). Used by `evaluate`, `run`, `score` and `report`.
+overall (means over scenes, as 2D3D-MATR averages, or over all pairs under `averaging = "pairs"`), with
+pair means, seeded bootstrap intervals, counts and the metric definitions; `run_summary` adds what a
+benchmark RUN knows (methods, cells, each method's pool over all cells, prior sweep, failures, leak
+flags). Used by `evaluate`, `run`, `score` and `report`.
 """
 
 from __future__ import annotations
@@ -23,15 +24,17 @@ def _nanmean(values: pd.Series | np.ndarray) -> float:
     return float(values.mean()) if len(values) else float("nan")
 
 
-def _pair_block(rows: pd.DataFrame) -> dict[str, Any]:
-    """Means over the samples of one group (a scene, or all pairs of a block for the `_pairs` keys)."""
+def _pair_block(rows: pd.DataFrame, config: EvalConfig) -> dict[str, Any]:
+    """Means over the samples of one group (a scene, or all pairs of a block for the `_pairs` keys);
+    RRE is the column of the RRE definition in force."""
     registered = rows[rows["RR"] == 1]
+    rre = config.rre_column
     block: dict[str, Any] = {name: _nanmean(rows[name]) for name in SCENE_MEAN_METRICS}
     block.update(
         RMSE=_nanmean(rows["RMSE"]),
-        RRE=_nanmean(registered["RRE"]),
+        RRE=_nanmean(registered[rre]),
         RTE=_nanmean(registered["RTE"]),
-        RRE_all=_nanmean(rows["RRE"]),
+        RRE_all=_nanmean(rows[rre]),
         RTE_all=_nanmean(rows["RTE"]),
         runtime_s=_nanmean(rows["runtime_s"]),
     )
@@ -76,15 +79,20 @@ def _thresholds_used(rows: pd.DataFrame) -> float | list[float]:
     return values[0] if len(values) == 1 else values
 
 
-def _block(rows: pd.DataFrame, scene_blocks: list[dict[str, Any]], name: str, config: EvalConfig) -> dict[str, Any]:
-    """A dataset or overall block: metrics as means over its scenes, plus pair means and intervals."""
-    block: dict[str, Any] = {}
-    for key in (*SCENE_MEAN_METRICS, "RMSE", "RRE", "RTE", "RRE_all", "RTE_all", "runtime_s"):
-        block[key] = _nanmean(np.array([s[key] for s in scene_blocks], np.float64))
+def _block(rows: pd.DataFrame, scene_blocks: list[dict[str, Any]], name: str, config: EvalConfig, scene_keys: Sequence[str] = ("dataset", "scene")) -> dict[str, Any]:
+    """A dataset or overall block: metrics as means over its scenes (grouped by `scene_keys`), or over
+    all its pairs under `averaging = "pairs"`, plus pair means and intervals of the same statistic."""
+    pairs = _pair_block(rows, config)
+    if config.averaging == "pairs":
+        block: dict[str, Any] = dict(pairs)
+        groups = [rows]
+    else:
+        block = {key: _nanmean(np.array([s[key] for s in scene_blocks], np.float64)) for key in pairs}
+        groups = [g for _, g in rows.groupby(list(scene_keys), sort=True)]
     block.update(_counts(rows))
     block["n_scenes"] = len(scene_blocks)
-    block.update({f"{k}_pairs": v for k, v in _pair_block(rows).items() if k != "runtime_s"})
-    block.update(_intervals([g for _, g in rows.groupby(["dataset", "scene"], sort=True)], name, config))
+    block.update({f"{k}_pairs": v for k, v in pairs.items() if k != "runtime_s"})
+    block.update(_intervals(groups, name, config))
     block["rr_threshold"] = _thresholds_used(rows)
     return block
 
@@ -93,11 +101,12 @@ def summarize(results: pd.DataFrame, config: EvalConfig) -> dict[str, Any]:
     """`{"overall", "datasets", "scenes", "definitions", "config"}` from a results table. Scene blocks are
     means over their samples; dataset and overall blocks are means over scenes, with `*_pairs` means over
     samples; `RR_ci`, `IR_ci`, `IR_px_ci` are seeded stratified-bootstrap intervals of those scene means.
-    Per-sample values (RR included) are used as scored; `config` gives the bootstrap and the definitions."""
+    Per-sample values (RR included) are used as scored; `config` gives the averaging, the RRE column,
+    the bootstrap and the definitions."""
     scenes: dict[str, dict[str, Any]] = {}
     for (dataset, scene), rows in results.groupby(["dataset", "scene"], sort=True):
         name = f"{dataset}/{scene}"
-        scenes[name] = {**_pair_block(rows), **_counts(rows), **_intervals([rows], name, config), "dataset": dataset, "rr_threshold": _thresholds_used(rows)}
+        scenes[name] = {**_pair_block(rows, config), **_counts(rows), **_intervals([rows], name, config), "dataset": dataset, "rr_threshold": _thresholds_used(rows)}
     datasets = {
         dataset: _block(rows, [b for b in scenes.values() if b["dataset"] == dataset], dataset, config)
         for dataset, rows in results.groupby("dataset", sort=True)
@@ -196,6 +205,17 @@ def _cell_block(rows: pd.DataFrame, cell: dict[str, Any], tests: list[dict[str, 
     }
 
 
+def pooled_block(rows: pd.DataFrame, config: EvalConfig, name: str) -> dict[str, Any]:
+    """One method row's results over every cell at the main prior as one block (the supplement's
+    "mean over the cross-scene setting"): each (cell, test scene) is one of its scenes, i.e. one column
+    of the tables, so under scene-then-dataset averaging it is the mean over all the tables' columns."""
+    if not len(rows):
+        return {}
+    groups = rows.groupby(["cell", "dataset", "scene"], sort=True)
+    scene_blocks = [_pair_block(g, config) for _, g in groups]
+    return _block(rows, scene_blocks, name, config, scene_keys=("cell", "dataset", "scene"))
+
+
 def _sweep_levels(rows: pd.DataFrame, levels: Sequence[tuple[float, float]], main: tuple[float, float], config: EvalConfig) -> list[dict[str, Any]]:
     """The overall block of one method row and cell at every prior level, by increasing noise."""
     out = []
@@ -225,7 +245,8 @@ def prior_levels(prior: dict[str, Any]) -> tuple[tuple[float, float], list[tuple
 def run_summary(run: dict[str, Any], results: pd.DataFrame, config: EvalConfig, run_info: dict[str, Any]) -> dict[str, Any]:
     """summary.json of a RUN from what config.json records (`run`: protocol, method rows, tests per cell,
     missing tests), its scored results and the evaluation settings: per method row and cell the summary
-    at the main prior, the prior sweep, failures, leak flags and the metric definitions."""
+    at the main prior and pooled over the cells (`pooled_block`), the prior sweep, failures, leak flags
+    and the metric definitions."""
     protocol, tests = run["protocol"], run["tests"]
     main, levels = prior_levels(protocol["prior"])
     at_main = results[results["prior_level"] == "main"]
@@ -240,7 +261,8 @@ def run_summary(run: dict[str, Any], results: pd.DataFrame, config: EvalConfig, 
                 sweep.setdefault(label, {})[cell["name"]] = _sweep_levels(rows, levels, main, config)
         rows = results[results["method"] == label]
         isolated = bool(rows["isolated"].all()) if "isolated" in rows and len(rows) else True
-        methods[label] = {"method": entry["name"], "uses_ground_truth": entry["uses_ground_truth"], "inputs": entry.get("inputs", []), "isolated": isolated, "config": entry["config"], "cells": cells}
+        pooled = pooled_block(at_main[at_main["method"] == label], config, f"{label}:pooled")
+        methods[label] = {"method": entry["name"], "uses_ground_truth": entry["uses_ground_truth"], "inputs": entry.get("inputs", []), "isolated": isolated, "config": entry["config"], "cells": cells, "pooled": pooled}
     leaking, reasons, warnings = leak_report(main == (0.0, 0.0), results)
     in_process = [label for label, entry in methods.items() if not entry["isolated"] and not entry["uses_ground_truth"]]
     if in_process:
@@ -255,6 +277,7 @@ def run_summary(run: dict[str, Any], results: pd.DataFrame, config: EvalConfig, 
                 "prior": f"Pose prior: the GT pose composed with a rotation of exactly {prior['rotation_deg']} deg about a random axis and a translation of exactly {prior['translation_m']} m in a random direction, drawn per sample from a seed that mixes the protocol seed ({prior['seed']}), the sample id and the GT pose itself (reproducible, but not computable without the answer).",
                 "runtime_s": "Seconds per sample: the method's predict (or the runtime a predictions file states) plus the scorer's PnP when the method gives no pose; time_<stage>_s: the method's own stages, time_predict_s (the runner's wall time of predict) and time_pose_s (PnP).",
                 "privileged": "Methods with uses_ground_truth = true (oracle) read the GT on purpose: upper bounds and metric checks, not competitors.",
+                "pooled": "methods.<row>.pooled: the row's results in every cell at the main prior as one block, each (cell, test scene) one of its scenes: " + ("the mean over all its pairs." if config.averaging == "pairs" else "the mean over all the tables' columns (cell x test scene)."),
             },
             "leaking": leaking,
             "leak_reasons": reasons,

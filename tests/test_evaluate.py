@@ -189,13 +189,87 @@ def test_eval_config_keys_are_strict():
         EvalConfig(pnp_setting="magic")
 
 
+# ---------------------------------------------------------------- metric variants
+
+
+def _rot(axis: str, deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def _rotated_answer(sample, shift_m: float):
+    """A given pose whose relative rotation R_est^T R_gt is Rz(4 deg) Rx(3 deg) (Euler 'xzy' angles 3, 4,
+    0: an Euler sum of 7 deg; geodesic angle arccos((cos 3 + cos 4 + cos 3 cos 4 - 1) / 2) = 4.9996 deg)
+    and whose translation is off by `shift_m` along x."""
+    R_gt, t_gt = sample.T_cam_from_cloud[:3, :3], sample.T_cam_from_cloud[:3, 3]
+    R_diff = _rot("z", 4.0) @ _rot("x", 3.0)
+    return answer(sample, T=make_pose(R_gt @ R_diff.T, t_gt + [shift_m, 0.0, 0.0]))
+
+
+GEODESIC_3_4 = np.degrees(np.arccos((np.cos(np.radians(3)) + np.cos(np.radians(4)) + np.cos(np.radians(3)) * np.cos(np.radians(4)) - 1) / 2))
+
+
+def test_euler_sum_rre_against_a_hand_computed_rotation():
+    from i2pbench.metrics import euler_sum_error_deg, rotation_error_deg
+
+    s = small(20)
+    T_est = _rotated_answer(s, 0.0).T_cam_from_cloud
+    assert euler_sum_error_deg(s.T_cam_from_cloud, T_est) == pytest.approx(7.0)
+    assert rotation_error_deg(s.T_cam_from_cloud, T_est) == pytest.approx(GEODESIC_3_4) and GEODESIC_3_4 == pytest.approx(4.9996, abs=1e-4)
+    row = score_sample(s, _rotated_answer(s, 0.0), EvalConfig(rre_definition="euler_sum"))
+    assert row["RRE"] == pytest.approx(GEODESIC_3_4) and row["RRE_euler"] == pytest.approx(7.0)  # MATR's column kept
+    rows = results_frame([{**row, "RR": 1.0}])
+    assert summarize(rows, EvalConfig(rre_definition="euler_sum", bootstrap_samples=0))["overall"]["RRE"] == pytest.approx(7.0)
+    assert summarize(rows, EvalConfig(bootstrap_samples=0))["overall"]["RRE"] == pytest.approx(GEODESIC_3_4)
+
+
+def test_rr_on_rte_and_rre_thresholds():
+    s = small(21)
+    kitti = EvalConfig(rr_definition="rte_rre", rr_rte_m=0.5, rr_rre_deg=6.0)
+    row = score_sample(s, _rotated_answer(s, 0.3), kitti)
+    assert row["RTE"] == pytest.approx(0.3) and row["rr_threshold"] == 0.5
+    assert row["RR"] == 1.0  # 0.3 m < 0.5 m and 4.9996 deg (geodesic) < 6 deg, although RMSE >= 0.3 m
+    assert score_sample(s, _rotated_answer(s, 0.3), EvalConfig(rr_threshold=0.05))["RR"] == 0.0  # MATR: on RMSE
+    assert score_sample(s, _rotated_answer(s, 0.3), EvalConfig(rr_definition="rte_rre", rr_rte_m=0.5, rr_rre_deg=6.0, rre_definition="euler_sum"))["RR"] == 0.0  # 7 deg
+    assert score_sample(s, _rotated_answer(s, 0.3), EvalConfig(rr_definition="rte_rre", rr_rte_m=0.2, rr_rre_deg=6.0))["RR"] == 0.0  # 0.3 m
+    text = summarize(results_frame([row]), kitti)["definitions"]
+    assert "RTE < 0.5 m and RRE < 6.0 deg" in text["RR"] and "rr_definition = rte_rre" in text["variant"]
+
+
+def test_rr_at_a_per_method_threshold():
+    s = small(22)
+    cfg = EvalConfig(rr_threshold=0.05, rr_threshold_by_dataset={s.dataset: 0.08}, rr_threshold_by_method={"lenient": 0.3})
+    shifted = answer(s, T=make_pose(np.eye(3), [0.1, 0.0, 0.0]) @ s.T_cam_from_cloud)  # RMSE 0.1 m
+    strict, lenient = score_sample(s, shifted, cfg, method="strict"), score_sample(s, shifted, cfg, method="lenient")
+    assert (strict["rr_threshold"], strict["RR"]) == (0.08, 0.0) and (lenient["rr_threshold"], lenient["RR"]) == (0.3, 1.0)
+    assert score_sample(s, shifted, cfg)["rr_threshold"] == 0.08  # no method row: the dataset's threshold
+    assert "per method row: {'lenient': 0.3} m" in summarize(results_frame([lenient]), cfg)["definitions"]["RR"]
+
+
+def test_variant_keys_are_checked_and_named():
+    for bad in ({"rre_definition": "euler"}, {"rr_definition": "rte"}, {"averaging": "scenes"}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            EvalConfig.from_dict(bad)
+    with pytest.raises(ValueError, match="rre_definition"):
+        EvalConfig(rre_definition="quaternion")
+    with pytest.raises(ValueError, match="rr_threshold_by_method"):
+        EvalConfig(rr_threshold_by_method={"m": -1.0})
+    with pytest.raises(ValueError, match="rr_rte_m"):
+        EvalConfig(rr_rte_m=0.0)
+    from i2pbench.evaluate import definitions
+
+    assert definitions(EvalConfig())["variant"].startswith("2D3D-MATR definitions")
+    text = definitions(EvalConfig(rre_definition="euler_sum", averaging="pairs"))["variant"]
+    assert "rre_definition = euler_sum" in text and "averaging = pairs" in text and "rr_definition" not in text
+
+
 # ---------------------------------------------------------------- aggregation
 
 
 def _row(dataset, scene, k, RR, IR, RRE=np.nan, status="ok"):
     return {"sample_id": f"{dataset}/{scene}/s/{k}", "dataset": dataset, "scene": scene, "split": "test",
             "IR": IR, "IR_depth": IR, "IR_px": IR, "FMR": float(IR >= 0.1), "FMR_px": float(IR >= 0.1), "RR": RR,
-            "RMSE": 0.01 if RR else 0.2, "RRE": RRE, "RTE": RRE / 100, "n_corr": 10, "IR_no_depth_share": 0.0,
+            "RMSE": 0.01 if RR else 0.2, "RRE": RRE, "RRE_euler": 1.5 * RRE, "RTE": RRE / 100, "n_corr": 10, "IR_no_depth_share": 0.0,
             "n_pnp_inliers": 5, "pose_source": "estimated", "status": status, "message": "",
             "rr_threshold": 0.05, "runtime_s": np.nan}
 
@@ -224,6 +298,24 @@ def test_scene_then_dataset_averaging_on_a_hand_made_table():
     assert set(summary["definitions"]) >= {"IR", "IR_px", "FMR", "RMSE", "RR", "RRE", "RTE", "averaging", "ci"}
     assert "0.05 m" in summary["definitions"]["RR"]
     json.dumps(summary, allow_nan=False)  # strict JSON: NaN written as null
+
+
+def test_pair_mean_averaging_on_the_hand_made_table():
+    rows = [
+        _row("d1", "A", 0, 1.0, 0.8, RRE=1.0), _row("d1", "A", 1, 1.0, 0.6, RRE=3.0),
+        _row("d1", "A", 2, 1.0, 0.4, RRE=2.0), _row("d1", "A", 3, 0.0, 0.2, RRE=40.0),
+        _row("d1", "B", 0, 0.0, 0.0, status="failed_pose"), _row("d1", "B", 1, 1.0, 0.5, RRE=6.0),
+        _row("d2", "C", 0, 1.0, 1.0, RRE=0.5),
+    ]
+    summary = summarize(results_frame(rows), EvalConfig(averaging="pairs", bootstrap_samples=200))
+    d1, overall = summary["datasets"]["d1"], summary["overall"]
+    assert summary["scenes"]["d1/A"]["RR"] == 0.75  # scene blocks do not change
+    assert d1["RR"] == pytest.approx(4 / 6) and d1["IR"] == pytest.approx(2.5 / 6)  # not 0.625 and 0.375 (scene means)
+    assert d1["RRE"] == pytest.approx((1 + 3 + 2 + 6) / 4)  # registered pairs of both scenes: 3.0, not 4.0
+    assert overall["RR"] == pytest.approx(5 / 7) == overall["RR_pairs"]
+    lo, hi = overall["RR_ci"]
+    assert lo <= 5 / 7 <= hi
+    assert "Averaging 'pairs'" in summary["definitions"]["averaging"] and "pair-mean" in summary["definitions"]["ci"]
 
 
 def test_bootstrap_interval_of_a_known_mean_shrinks_with_more_samples():

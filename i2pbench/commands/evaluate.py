@@ -11,6 +11,12 @@ import typer
 EVALUATION_OPTIONS = {
     "rr_threshold": typer.Option(None, "--rr-threshold", help="RR: RMSE below this many metres counts as registered (default 0.05)."),
     "rr_threshold_for": typer.Option(None, "--rr-threshold-for", help="Per-dataset RR threshold, DATASET=METRES (repeatable), e.g. 7scenes=0.025."),
+    "rr_threshold_method": typer.Option(None, "--rr-threshold-method", help="Per-method-row RR threshold, LABEL=METRES (repeatable), e.g. lcd=0.3; over every other threshold."),
+    "rr_rule": typer.Option(None, "--rr-rule", help="RR variant: 'rmse' (RMSE below the threshold; 2D3D-MATR, default) or 'rte_rre' (RTE and RRE below --rr-rte / --rr-rre; KITTI methods)."),
+    "rr_rte": typer.Option(None, "--rr-rte", help="--rr-rule rte_rre: RTE below this many metres (default 2)."),
+    "rr_rre": typer.Option(None, "--rr-rre", help="--rr-rule rte_rre: RRE below this many degrees (default 5)."),
+    "rre": typer.Option(None, "--rre", help="RRE variant: 'geodesic' (2D3D-MATR, default) or 'euler_sum' (sum of absolute Euler angles; DeepI2P/CorrI2P)."),
+    "averaging": typer.Option(None, "--averaging", help="Dataset and overall values: 'scene_then_dataset' (means over scenes; 2D3D-MATR, default) or 'pairs' (means over all pairs)."),
     "ir_radius": typer.Option(None, "--ir-radius", help="IR: 3D acceptance radius in metres (default 0.05)."),
     "ir_px_radius": typer.Option(None, "--ir-px-radius", help="IR_px: reprojection acceptance radius in pixels (default 8)."),
     "fmr_threshold": typer.Option(None, "--fmr-threshold", help="FMR: a sample counts when IR >= this (default 0.1)."),
@@ -20,10 +26,16 @@ EVALUATION_OPTIONS = {
     "bootstrap": typer.Option(None, "--bootstrap", help="Bootstrap resamples for the RR/IR intervals (0 = none; default 1000)."),
 }
 # option name -> EvalConfig field
-_FIELDS = {"rr_threshold": "rr_threshold", "ir_radius": "ir_radius_m", "ir_px_radius": "ir_px_radius", "fmr_threshold": "fmr_threshold", "pnp": "pnp_setting", "pnp_refine": "pnp_refine", "seed": "seed", "bootstrap": "bootstrap_samples"}
+_FIELDS = {
+    "rr_threshold": "rr_threshold", "ir_radius": "ir_radius_m", "ir_px_radius": "ir_px_radius", "fmr_threshold": "fmr_threshold",
+    "pnp": "pnp_setting", "pnp_refine": "pnp_refine", "seed": "seed", "bootstrap": "bootstrap_samples",
+    "rr_rule": "rr_definition", "rr_rte": "rr_rte_m", "rr_rre": "rr_rre_deg", "rre": "rre_definition", "averaging": "averaging",
+}  # fmt: skip
+# option name -> (EvalConfig field, what the key of NAME=METRES names) of the repeatable threshold options
+_THRESHOLD_FIELDS = {"rr_threshold_for": ("rr_threshold_by_dataset", "DATASET"), "rr_threshold_method": ("rr_threshold_by_method", "LABEL")}
 
 
-def _thresholds(pairs: list[str]) -> dict[str, float]:
+def _thresholds(pairs: list[str], key: str, option: str) -> dict[str, float]:
     out = {}
     for pair in pairs:
         name, sep, value = pair.partition("=")
@@ -32,15 +44,16 @@ def _thresholds(pairs: list[str]) -> dict[str, float]:
         except ValueError:
             sep = ""
         if not sep or not name:
-            raise typer.BadParameter(f"expected DATASET=METRES, got {pair!r}", param_hint="--rr-threshold-for")
+            raise typer.BadParameter(f"expected {key}=METRES, got {pair!r}", param_hint=option)
     return out
 
 
 def evaluation_overrides(options: dict[str, Any]) -> dict[str, Any]:
     """The EvalConfig fields the given evaluation options set (options left at None are not set)."""
     out = {field: options[name] for name, field in _FIELDS.items() if options.get(name) is not None}
-    if options.get("rr_threshold_for"):
-        out["rr_threshold_by_dataset"] = _thresholds(options["rr_threshold_for"])
+    for name, (field, key) in _THRESHOLD_FIELDS.items():
+        if options.get(name):
+            out[field] = _thresholds(options[name], key, "--" + name.replace("_", "-"))
     return out
 
 
@@ -50,6 +63,12 @@ def main(
     out: Path = typer.Option(..., "--out", help="Folder for results.parquet and summary.json."),
     rr_threshold: Optional[float] = EVALUATION_OPTIONS["rr_threshold"],
     rr_threshold_for: Optional[list[str]] = EVALUATION_OPTIONS["rr_threshold_for"],
+    rr_threshold_method: Optional[list[str]] = EVALUATION_OPTIONS["rr_threshold_method"],
+    rr_rule: Optional[str] = EVALUATION_OPTIONS["rr_rule"],
+    rr_rte: Optional[float] = EVALUATION_OPTIONS["rr_rte"],
+    rr_rre: Optional[float] = EVALUATION_OPTIONS["rr_rre"],
+    rre: Optional[str] = EVALUATION_OPTIONS["rre"],
+    averaging: Optional[str] = EVALUATION_OPTIONS["averaging"],
     ir_radius: Optional[float] = EVALUATION_OPTIONS["ir_radius"],
     ir_px_radius: Optional[float] = EVALUATION_OPTIONS["ir_px_radius"],
     fmr_threshold: Optional[float] = EVALUATION_OPTIONS["fmr_threshold"],
@@ -60,6 +79,7 @@ def main(
     dataset: Optional[list[str]] = typer.Option(None, "--dataset", help="Only this dataset (repeatable)."),
     scene: Optional[list[str]] = typer.Option(None, "--scene", help="Only this scene, NAME or DATASET/NAME (repeatable)."),
     split: Optional[list[str]] = typer.Option(None, "--split", help="Only this split: train, val or test (repeatable)."),
+    label: Optional[str] = typer.Option(None, "--label", help="The method row label these predictions are of (what --rr-threshold-method LABEL=METRES matches)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Score a predictions file against a dataset: writes DIR/results.parquet (one row per sample) and
@@ -71,7 +91,7 @@ def main(
     from ..summary import summary_table
 
     config = EvalConfig.from_dict(evaluation_overrides(locals()))
-    results, summary, unmatched = evaluate_data(data, predictions, config, datasets=dataset, scenes=scene, splits=split, progress=progress)
+    results, summary, unmatched = evaluate_data(data, predictions, config, datasets=dataset, scenes=scene, splits=split, progress=progress, method=label)
     if results.empty:
         raise NotFoundError(f"no samples selected under {data}")
     if unmatched:
