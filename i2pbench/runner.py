@@ -29,6 +29,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from . import __version__
+from .config import to_mapping
 from .errors import ConfigError, NotFoundError, RunConfigError
 from .evaluate import EvalConfig
 from .executor import ExecutorConfig, map_tasks
@@ -231,6 +232,7 @@ def run_benchmark(
         "tests": _tests(plan),
         "missing_tests": plan.missing,
         "jobs": [j.key for j in plan.jobs],
+        "published": [to_mapping(r) for r in protocol.published],  # the paper's numbers, shown beside the measured ones
     }
     write_json_atomic(files.config, {"resolved": resolved, "run": run, "protocol_source": protocol.source, "data": str(index.root.resolve()), "models": str(store), "evaluation": protocol.evaluation.to_dict(), "failed_jobs": failed_jobs, **run_info})
     result.results, result.summary = score_run(files, protocol.evaluation, executor, records=[j.record() for j in plan.jobs], failed=failed_jobs)

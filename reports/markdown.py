@@ -1,4 +1,5 @@
-"""Markdown rendering of report tables (GitHub tables via tabulate) for READMEs and pull requests."""
+"""Markdown rendering of report tables (GitHub tables via tabulate) for READMEs and pull requests; the
+paper's reported rows are italic and marked "(reported)"."""
 
 from __future__ import annotations
 
@@ -6,20 +7,20 @@ import re
 
 from tabulate import tabulate
 
-from .tables import Block, Table, format_value
+from .model import Block, Table
+
+
+def _style(text: str, bold: bool, italic: bool) -> str:
+    text = escape(text)
+    if bold:
+        text = f"**{text}**"
+    return f"*{text}*" if italic and text else text
 
 
 def _block_markdown(block: Block) -> str:
     best = block.best()
-    rows = []
-    for r, row in enumerate(block.rows):
-        cells = [escape(row.method + row.marks)]
-        for c, column in enumerate(block.columns):
-            text = format_value(row.values[c], column)
-            cells.append(f"**{text}**" if r in best[c] else text)
-        rows.append(cells)
-    headers = [escape(block.corner)] + [escape(c.label) for c in block.columns]
-    return tabulate(rows, headers=headers, tablefmt="github", disable_numparse=True)
+    rows = [[_style(row.method + row.marks, False, row.reported)] + [_style(text, bold, row.reported) for text, bold in block.cells(r, best)] for r, row in enumerate(block.rows)]
+    return tabulate(rows, headers=[escape(h) for h in block.header()], tablefmt="github", disable_numparse=True)
 
 
 def escape(text: str) -> str:

@@ -1,211 +1,95 @@
-"""Paper-style result tables built from a RUN's per-sample results.
+"""Paper-style result tables of a RUN, measured rows from its summary.json beside the paper's printed rows.
 
-A `Table` is a list of `Block`s (the paper stacks an IR block and an RR block per training scene); each
-block has a corner label, columns (each with the metric that decides its "best" direction) and one row
-per method. Averages follow 2D3D-MATR: per scene first, then the mean over scenes (the AVG column is the
-mean of the scene columns); both come from the RUN's summary.json (`i2pbench.summary`), the aggregation `evaluate`
-and `run` use. Renderers (LaTeX, Markdown, CSV) only format what is here.
+Layouts (each a `model.Table` of `Block`s):
+- `cross_scene_table` (Table 1): per cell and test dataset an IR and an RR block, `TRAIN→TEST` columns, AVG;
+- `per_dataset_table` (Table 2): per test dataset an IR and an RR block, a column per scene, AVG;
+- `pose_error_tables` (Table 4, TUM; KITTI): per test dataset a block per scene (its label as the paper
+  titles it: fr1, ...) of IR, RR, RTE/m and RRE/deg, and an AVG block;
+- `compact_tables` (Tables 3, 5, 6, 10 and the ablations): one row per method of one value per metric
+  (Venue, IR, RR / RTE, RRE ...), over a dataset, a cell or every cell pooled (the supplement's mean over
+  the cross-scene setting); one per compact paper table, else one pooled table;
+- `runtime_table` (the supplement's runtime table): milliseconds per stage.
+Values come from the RUN's summary.json (`i2pbench.summary`: scene means, dataset and pooled blocks as
+the run's averaging defines them); reports never re-aggregate. Reported rows come from the protocol's
+`[[published]]` rows (`reference`). Renderers (LaTeX, Markdown, CSV) only format what is here.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import re
+from typing import Any
 
-import numpy as np
 import pandas as pd
 
+from i2pbench.published import AVG
+
+from . import captions, reference
+from .labels import column_label, scene_labels
+from .model import Block, Column, Row, Table
+from .reference import PaperTable
 from .run_data import UNANSWERED, RunData
 
-# Direction of "better" per metric; runtime columns are lower-is-better, FPS higher.
-HIGHER_IS_BETTER = {"IR": True, "IR_px": True, "FMR": True, "RR": True, "RMSE": False, "RRE": False, "RTE": False, "time": False, "FPS": True}
-DECIMALS = {"IR": 3, "IR_px": 3, "FMR": 3, "RR": 3, "RMSE": 3, "RRE": 3, "RTE": 3, "time": 1, "FPS": 1}
 UNITS = {"RMSE": "m", "RTE": "m", "RRE": "deg", "time": "ms"}
-# Metrics scored from an estimated pose; their captions also carry how the pose was estimated.
-POSE_METRICS = {"RR", "RMSE", "RRE", "RTE"}
-CONTEXT_DEFINITIONS = ("pose", "prior", "averaging")
+POSE_TABLE_METRICS = ("IR", "RR", "RTE", "RRE")
 # Stages the runner times for every method (the method's own stages come first in the runtime table).
 RUNNER_STAGES = ("predict", "pose")
 STAGE_LABELS = {"predict": "predict (all)", "pose": "pose (PnP)", "transfer": "transfer"}
 
-# Short names of the 7-Scenes scenes as the paper writes them (C -> F = trained on Chess, tested on Fire).
-SEVEN_SCENES_LETTERS = {"chess": "C", "fire": "F", "heads": "H", "office": "O", "pumpkin": "P", "redkitchen": "K", "kitchen": "K", "stairs": "S"}
-# Dataset prefixes of the cross-dataset table (RG-1 = the first RGB-D Scenes v2 test scene).
-DATASET_PREFIX = {"rgbdv2": "RG", "scannet": "SC", "selfcollected": "SE", "self-collected": "SE", "tum": "fr"}
+
+def row_of(run: RunData, method: str, values: list[float], rr_threshold: float | None = None) -> Row:
+    """A measured row of a method row with its marks (reads the GT, reads depth, not isolated)."""
+    return Row(method, values, method in run.oracle_methods, method in run.rgbd_methods, method in run.in_process_methods, label=method, rr_threshold=rr_threshold)
 
 
-@dataclass
-class Column:
-    """A table column: its header label and the metric that decides its best value."""
-
-    label: str
-    metric: str
-
-    @property
-    def higher_is_better(self) -> bool:
-        return HIGHER_IS_BETTER[self.metric]
-
-    @property
-    def decimals(self) -> int:
-        return DECIMALS[self.metric]
-
-
-@dataclass
-class Row:
-    """One method row's values across a block's columns (NaN = no value), with what sets it apart: it
-    reads the GT (`oracle`, never bold), reads the image's depth (`rgbd`, never bold against image-only
-    rows) or ran in the runner's process (`in_process`, marked)."""
-
-    method: str
-    values: list[float]
-    oracle: bool = False
-    rgbd: bool = False
-    in_process: bool = False
-
-    @property
-    def marks(self) -> str:
-        """The marks after the row's name: † reads the GT, (RGB-D) reads depth, ‡ not isolated."""
-        return ("†" if self.oracle else "") + (" (RGB-D)" if self.rgbd else "") + ("‡" if self.in_process else "")
-
-
-@dataclass
-class Block:
-    """A header line (corner label + column labels) and the method rows beneath it."""
-
-    corner: str
-    columns: list[Column]
-    rows: list[Row]
-
-    def best(self) -> list[set[int]]:
-        """Per column, the indices of the rows holding the true best value at the displayed precision;
-        rows of methods that use ground truth (oracle) never count, RGB-D rows only compete when no
-        image-only row does, and a column with fewer than two competing values has no best."""
-        out = []
-        image_only = any(not row.oracle and not row.rgbd for row in self.rows)
-        for c, column in enumerate(self.columns):
-            candidates = {r: round(row.values[c], column.decimals) for r, row in enumerate(self.rows) if not row.oracle and not (image_only and row.rgbd) and np.isfinite(row.values[c])}
-            if len(candidates) < 2:  # a best needs a comparison: a lone competitor is not bold
-                out.append(set())
-                continue
-            target = (max if column.higher_is_better else min)(candidates.values())
-            out.append({r for r, v in candidates.items() if v == target})
-        return out
-
-
-@dataclass
-class Table:
-    """A titled table with a caption, the definitions of its metrics, footnotes and any warnings (every
-    rendering shows all of them)."""
-
-    name: str
-    title: str
-    caption: str
-    blocks: list[Block]
-    warnings: list[str] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-    definitions: dict[str, str] = field(default_factory=dict)  # metric -> definition, from summary.json
-
-    def to_frame(self) -> pd.DataFrame:
-        """Long form: one row per (block, method, column) with the value and whether it is the best."""
-        records = []
-        for b, block in enumerate(self.blocks):
-            best = block.best()
-            for r, row in enumerate(block.rows):
-                for c, column in enumerate(block.columns):
-                    records.append(
-                        {
-                            "table": self.name,
-                            "block": block.corner,
-                            "block_index": b,
-                            "method": row.method,
-                            "uses_ground_truth": row.oracle,
-                            "column": column.label,
-                            "metric": column.metric,
-                            "value": row.values[c],
-                            "best": r in best[c],
-                        }
-                    )
-        return pd.DataFrame.from_records(records)
-
-
-def row_of(run: RunData, method: str, values: list[float]) -> Row:
-    """A table row of a method row with its marks (reads the GT, reads depth, not isolated)."""
-    return Row(method, values, method in run.oracle_methods, method in run.rgbd_methods, method in run.in_process_methods)
-
-
-def format_value(value: float, column: Column) -> str:
-    """The displayed text of a value (N/A when missing)."""
-    return "N/A" if not np.isfinite(value) else f"{value:.{column.decimals}f}"
-
-
-# ---------------------------------------------------------------- labels
-
-
-def scene_labels(names: list[str]) -> dict[str, str]:
-    """Short labels of `dataset/scene` names: 7-Scenes letters, RG-1 style prefixes for numbered scenes
-    of known datasets, else unique initials, else the scene names themselves."""
-    labels: dict[str, str] = {}
-    by_dataset: dict[str, list[str]] = {}
-    for name in dict.fromkeys(names):
-        dataset, _, scene = name.rpartition("/")
-        by_dataset.setdefault(dataset, []).append(scene)
-    for dataset, scenes in by_dataset.items():
-        labels.update({f"{dataset}/{s}" if dataset else s: label for s, label in _dataset_labels(dataset, scenes).items()})
-    return labels
-
-
-def _dataset_labels(dataset: str, scenes: list[str]) -> dict[str, str]:
-    if all(s.lower() in SEVEN_SCENES_LETTERS for s in scenes):
-        return {s: SEVEN_SCENES_LETTERS[s.lower()] for s in scenes}
-    prefix = DATASET_PREFIX.get(dataset.lower())
-    digits = {s: "".join(ch for ch in s if ch.isdigit()) for s in scenes}
-    if prefix and all(digits.values()) and len(set(digits.values())) == len(scenes):
-        return {s: f"{prefix}-{int(d)}" if prefix != "fr" else f"fr{int(d)}" for s, d in digits.items()}
-    initials = {s: s[:1].upper() for s in scenes}
-    if len(set(initials.values())) == len(scenes):
-        return initials
-    return {s: s for s in scenes}
-
-
-# ---------------------------------------------------------------- aggregation
+# ---------------------------------------------------------------- the summary's blocks
 
 
 class SceneStats:
     """Per (method row, cell) the blocks of the RUN's summary.json (built by `i2pbench.summary`): scene
-    blocks are means over samples (RRE/RTE over registered pairs), dataset blocks means over scenes."""
+    blocks are means over samples (RRE/RTE over registered pairs), dataset blocks means over scenes (or
+    pairs, as the run's averaging says), and each method row's block pooled over every cell."""
 
     def __init__(self, run: RunData):
-        self.blocks = {(method, cell): block for method, entry in run.summary.get("methods", {}).items() for cell, block in entry["cells"].items() if block.get("overall")}
+        methods = run.summary.get("methods", {})
+        self.blocks = {(method, cell): block for method, entry in methods.items() for cell, block in entry["cells"].items() if block.get("overall")}
+        self.pools = {method: entry["pooled"] for method, entry in methods.items() if entry.get("pooled")}
 
     def has(self, method: str, cell: str, dataset: str | None = None) -> bool:
         """Whether the method was scored in the cell (on the dataset)."""
         block = self.blocks.get((method, cell))
         return block is not None and (dataset is None or dataset in block["datasets"])
 
+    def block(self, method: str, cell: str | None, dataset: str | None = None, scene: str | None = None) -> dict[str, Any]:
+        """A summary block: a scene's (`dataset/scene`), a dataset's, a cell's overall, or (cell None) the
+        method's pool over every cell; empty when absent."""
+        if cell is None:
+            return self.pools.get(method, {})
+        cell_block = self.blocks.get((method, cell), {})
+        if scene is not None:
+            return cell_block.get("scenes", {}).get(scene, {})
+        return cell_block.get("datasets", {}).get(dataset, {}) if dataset is not None else cell_block.get("overall", {})
+
     def scene(self, method: str, cell: str, name: str, metric: str) -> float:
         """A scene's mean (`name` = dataset/scene); NaN when absent."""
-        block = self.blocks.get((method, cell), {}).get("scenes", {}).get(name, {})
-        return _number(block.get(metric))
+        return _number(self.block(method, cell, scene=name).get(metric))
 
     def dataset(self, method: str, cell: str, dataset: str, metric: str) -> float:
-        """A dataset's mean over its scenes; NaN when absent."""
-        block = self.blocks.get((method, cell), {}).get("datasets", {}).get(dataset, {})
-        return _number(block.get(metric))
+        """A dataset's value (mean over its scenes, or pairs); NaN when absent."""
+        return _number(self.block(method, cell, dataset).get(metric))
 
 
 def _number(value) -> float:
     return math.nan if value is None else float(value)
 
 
-def _rows(run: RunData, stats: SceneStats, cell: str, dataset: str, metric: str, scenes: list[str]) -> list[Row]:
-    """One row per method scored on the dataset in the cell: its scene means and their AVG (the mean
-    over scenes, as evaluate defines it); rows whose values are all N/A stay visible."""
-    rows = []
-    for method in run.methods:
-        if stats.has(method, cell, dataset):
-            values = [stats.scene(method, cell, s, metric) for s in scenes]
-            rows.append(row_of(run, method, values + [stats.dataset(method, cell, dataset, metric)]))
-    return rows
+def _threshold(block: dict[str, Any]) -> float | None:
+    """The RR threshold a summary block was scored at (None: absent, or several)."""
+    value = block.get("rr_threshold")
+    return float(value) if isinstance(value, (int, float)) else None
+
+
+# ---------------------------------------------------------------- shared pieces
 
 
 def _groups(run: RunData):
@@ -214,16 +98,17 @@ def _groups(run: RunData):
         yield cell, dataset, [f"{dataset}/{s}" for s in pd.unique(frame["scene"])]
 
 
-def _column_label(text: str) -> str:
-    """A protocol label as shown: `C->F` with a real arrow."""
-    return text.replace("->", "→")
+def _keys(run: RunData, cell: str, scenes: list[str]) -> list[str]:
+    """The protocol's label of each test scene in a cell (what the paper's printed values are keyed by)."""
+    given = run.cells[cell].test_labels
+    return [given.get(s, s.split("/", 1)[1]) for s in scenes]
 
 
 def _cross_labels(run: RunData, cell: str, scenes: list[str]) -> list[str]:
     """`TRAIN→TEST` column labels: the protocol's own labels, else the cell name and the scene's short label."""
     short = scene_labels(scenes)
     given = run.cells[cell].test_labels
-    return [_column_label(given[s]) if s in given else f"{cell}→{short[s]}" for s in scenes]
+    return [column_label(given[s]) if s in given else f"{cell}→{short[s]}" for s in scenes]
 
 
 def _scene_only_labels(run: RunData, scenes: list[str]) -> dict[str, str]:
@@ -236,6 +121,12 @@ def _scene_only_labels(run: RunData, scenes: list[str]) -> dict[str, str]:
 
 def _cells_note(run: RunData) -> str:
     return "Cells: " + "; ".join(f"{c.name} = {c.description}" for c in run.cells.values()) + "."
+
+
+def _avg_note(run: RunData) -> str:
+    if run.eval_config().averaging == "pairs":
+        return "AVG: the mean over all test pairs (averaging 'pairs'), not over the scene columns"
+    return "AVG: the mean over the test scenes"
 
 
 def _for_dataset(run: RunData, dataset: str, metrics: tuple[str, ...]) -> tuple[str, ...]:
@@ -251,66 +142,214 @@ def _shown(run: RunData, metrics: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(m for d in pd.unique(run.main["dataset"]) for m in _for_dataset(run, d, metrics)))
 
 
+def _only_cell(run: RunData, dataset: str) -> str | None:
+    """The one cell that tests a dataset (None when several do: their columns are not one paper block)."""
+    cells = pd.unique(run.main.loc[run.main["dataset"] == dataset, "cell"])
+    return str(cells[0]) if len(cells) == 1 else None
+
+
+def _protocol_threshold(run: RunData, datasets: list[str]) -> float | None:
+    """The protocol's RR threshold (metres) over the datasets, which the paper's rows are printed at (None: several)."""
+    config = run.protocol_eval_config()
+    values = {config.rr_threshold_for(d) for d in datasets}
+    return values.pop() if len(values) == 1 else None
+
+
+def _published(run: RunData, layout: str, cell: str | None, dataset: str | None) -> list:
+    """The protocol's printed rows of a layout that belong to a block of `cell` and `dataset`."""
+    return [r for r in reference.of_layout(run.published, layout) if reference.fits(r, cell, dataset, len(run.cells))]
+
+
+def _table(run: RunData, name: str, title: str, note: str, blocks: list[Block], metrics: tuple[str, ...], papers: set[str]) -> Table:
+    """A table with the common caption, marks and definitions; its title names the paper tables whose
+    printed rows it shows."""
+    if papers:
+        title += " (with the rows " + ", ".join(sorted(papers)) + " prints)"
+    rows = [r for b in blocks for r in b.rows]
+    return Table(name, title, captions.caption(run, note), blocks, *captions.marks(run, rows), captions.definitions(run, metrics))
+
+
+def _scene_rows(run: RunData, stats: SceneStats, cell: str, dataset: str, metric: str, scenes: list[str]) -> list[Row]:
+    """One row per method scored on the dataset in the cell: its scene means and the dataset value (AVG);
+    rows whose values are all N/A stay visible."""
+    rows = []
+    for method in run.methods:
+        if stats.has(method, cell, dataset):
+            values = [stats.scene(method, cell, s, metric) for s in scenes]
+            block = stats.block(method, cell, dataset)
+            rows.append(row_of(run, method, values + [_number(block.get(metric))], _threshold(block)))
+    return rows
+
+
+def _metric_block(run: RunData, corner: str, columns: list[Column], rows: list[Row], cell: str | None, dataset: str, papers: set[str]) -> Block:
+    """A block of one metric over scene columns and AVG, with the printed rows that fit it (Tables 1, 2)."""
+    block = Block(corner, columns, rows)
+    if cell is not None:
+        papers |= reference.attach(block, _published(run, "scene_blocks", cell, dataset), [len(columns) - 1], _protocol_threshold(run, [dataset]))
+    return block
+
+
 # ---------------------------------------------------------------- tables
 
 
 def cross_scene_table(run: RunData, stats: SceneStats, metrics: tuple[str, ...] = ("IR", "RR")) -> Table:
     """Table 1 layout: per cell (and test dataset), one block per metric; a `TRAIN→TEST` column per test
-    scene and AVG (the mean over the test scenes)."""
-    blocks = []
+    scene and AVG, with the paper's printed rows of the cell and a Δ AVG column."""
+    blocks, papers = [], set()
     for cell, dataset, scenes in _groups(run):
-        labels = _cross_labels(run, cell, scenes)
+        labels, keys = _cross_labels(run, cell, scenes), _keys(run, cell, scenes)
         for metric in _for_dataset(run, dataset, metrics):
-            columns = [Column(label, metric) for label in labels] + [Column("AVG", metric)]
-            blocks.append(Block(metric, columns, _rows(run, stats, cell, dataset, metric, scenes)))
-    note = f"Columns TRAIN→TEST: trained on TRAIN, tested on TEST; AVG: mean over the test scenes. {_cells_note(run)}"
-    return Table("cross_scene", "Registration per training and test scene", _caption(run, note), blocks, *_marks(run), _definitions(run, _shown(run, metrics)))
+            columns = [Column(label, metric, key) for label, key in zip(labels, keys)] + [Column("AVG", metric, AVG)]
+            blocks.append(_metric_block(run, metric, columns, _scene_rows(run, stats, cell, dataset, metric, scenes), cell, dataset, papers))
+    note = f"Columns TRAIN→TEST: trained on TRAIN, tested on TEST; {_avg_note(run)}. {_cells_note(run)}"
+    return _table(run, "cross_scene", "Registration per training and test scene", note, blocks, _shown(run, metrics), papers)
 
 
 def per_dataset_table(run: RunData, stats: SceneStats, metrics: tuple[str, ...] = ("IR", "RR")) -> Table:
     """Table 2 layout: per test dataset, one block per metric; a column per scene and AVG; one row per
-    method (and per training set, when several cells test that dataset)."""
-    blocks = []
-    datasets = list(pd.unique(run.main["dataset"]))
+    method (and per training set, when several cells test that dataset; printed rows only when one does)."""
+    blocks, papers = [], set()
     groups = list(_groups(run))
     labels = _scene_only_labels(run, [s for _, _, scenes in groups for s in scenes])
-    for dataset in datasets:
+    for dataset in pd.unique(run.main["dataset"]):
         mine = [(cell, scenes) for cell, d, scenes in groups if d == dataset]
         scenes = list(dict.fromkeys(s for _, group in mine for s in group))
+        only = _only_cell(run, dataset)
+        keys = _keys(run, only, scenes) if only is not None else [None] * len(scenes)
         for metric in _for_dataset(run, dataset, metrics):
             rows = []
             for cell, _ in mine:
-                for row in _rows(run, stats, cell, dataset, metric, scenes):
+                for row in _scene_rows(run, stats, cell, dataset, metric, scenes):
                     if len(mine) > 1:
                         row.method = f"{row.method} [{cell}]"
                     rows.append(row)
-            columns = [Column(labels[s], metric) for s in scenes] + [Column("AVG", metric)]
-            blocks.append(Block(f"{metric} ({dataset})", columns, rows))
+            columns = [Column(labels[s], metric, key) for s, key in zip(scenes, keys)] + [Column("AVG", metric, AVG)]
+            blocks.append(_metric_block(run, f"{metric} ({dataset})", columns, rows, only, dataset, papers))
     names = dict.fromkeys(s for _, _, scenes in groups for s in scenes)
     legend = "; ".join(f"{labels[n]} = {n}" for n in names if labels[n] != n.split("/", 1)[1])
-    note = "Columns: the test scenes of each dataset" + (f" ({legend})" if legend else "") + "; AVG: mean over them."
+    note = "Columns: the test scenes of each dataset" + (f" ({legend})" if legend else "") + f"; {_avg_note(run)}."
     if len(run.cells) > 1:
         note += f" A bracket after a method names its cell. {_cells_note(run)}"
-    return Table("per_dataset", "Registration per dataset scene", _caption(run, note), blocks, *_marks(run), _definitions(run, _shown(run, metrics)))
+    return _table(run, "per_dataset", "Registration per dataset scene", note, blocks, _shown(run, metrics), papers)
 
 
-def pose_error_table(run: RunData, stats: SceneStats) -> Table:
-    """TUM/KITTI layout: per (cell, scene) a block of IR (IR_px without depth), RR, RTE/m and RRE/deg per
-    method, and per (cell, dataset) an AVG block (means over its scenes)."""
-    blocks = []
-    for cell, dataset, scenes in _groups(run):
-        metrics = _for_dataset(run, dataset, ("IR", "RR", "RTE", "RRE"))
-        columns = [Column(_metric_label(m), m) for m in metrics]
-        prefix = f"{cell}: " if len(run.cells) > 1 else ""
-        methods = [m for m in run.methods if stats.has(m, cell, dataset)]
-        for scene in scenes:
-            rows = [row_of(run, m, [stats.scene(m, cell, scene, k) for k in metrics]) for m in methods]
-            blocks.append(Block(prefix + scene, columns, rows))
-        if len(scenes) > 1:
-            rows = [row_of(run, m, [stats.dataset(m, cell, dataset, k) for k in metrics]) for m in methods]
-            blocks.append(Block(f"{prefix}{dataset} AVG", columns, rows))
-    note = "RTE and RRE: means over registered pairs only (RR = 1), N/A where a method registered none."
-    return Table("pose_errors", "Pose errors per scene", _caption(run, note), blocks, *_marks(run), _definitions(run, _shown(run, ("IR", "RR", "RTE", "RRE"))))
+def pose_error_tables(run: RunData, stats: SceneStats) -> list[Table]:
+    """Table 4 (TUM) layout, one table per test dataset: per (cell, scene) a block of IR (IR_px without
+    depth), RR, RTE/m and RRE/deg per method, titled by the scene's label (fr1, ...), and per cell an AVG
+    block; the paper's printed rows of each scene and Δ columns."""
+    tables = []
+    multi = len(run.cells) > 1
+    for dataset in pd.unique(run.main["dataset"]):
+        metrics = _for_dataset(run, dataset, POSE_TABLE_METRICS)
+        blocks, papers = [], set()
+        threshold = _protocol_threshold(run, [dataset])
+        for cell, d, scenes in _groups(run):
+            if d != dataset:
+                continue
+            prefix = f"{cell}: " if multi else ""
+            methods = [m for m in run.methods if stats.has(m, cell, dataset)]
+            published = _published(run, "scene_metrics", cell, dataset)
+            names = _cross_labels(run, cell, scenes) if run.cells[cell].test_labels else [s.split("/", 1)[1] for s in scenes]
+            parts = [(prefix + name, key, {m: stats.block(m, cell, scene=s) for m in methods}) for s, name, key in zip(scenes, names, _keys(run, cell, scenes))]
+            if len(scenes) > 1:
+                parts.append((f"{prefix}{dataset} AVG", AVG, {m: stats.block(m, cell, dataset) for m in methods}))
+            for corner, key, by_method in parts:
+                columns = [Column(_metric_label(m), m, key) for m in metrics]
+                block = Block(corner, columns, [row_of(run, m, [_number(b.get(k)) for k in metrics], _threshold(b)) for m, b in by_method.items()])
+                papers |= reference.attach(block, published, list(range(len(columns))), threshold)
+                blocks.append(block)
+        note = f"Blocks: the test scenes of {dataset} (as the protocol labels them) and their AVG; RTE and RRE: means over registered pairs only (RR = 1), N/A where a method registered none."
+        tables.append(_table(run, f"pose_errors_{_slug(dataset)}", f"Pose errors on {dataset}", note, blocks, _shown(run, POSE_TABLE_METRICS), papers))
+    return tables
+
+
+def compact_tables(run: RunData, stats: SceneStats) -> list[Table]:
+    """Tables 3, 5, 6, 10 and the ablations' layout: one table per compact paper table the protocol
+    carries (its metrics, scopes, switches and settings), and a pooled IR/RR/RTE/RRE table (the
+    supplement's mean over every cell) when none of them is pooled."""
+    papers = [t for t in reference.paper_tables(run.published) if t.layout == "compact"]
+    tables = [_compact(run, stats, paper.rows, f"paper_{_slug(paper.label)}", f"{paper.table}, one value per method", paper) for paper in papers]
+    if not any(not r.cell and not r.dataset for paper in papers for r in paper.rows):
+        metrics = _shown(run, POSE_TABLE_METRICS)
+        tables.append(_compact(run, stats, [], "pooled", "Mean over every cell and test scene", None, metrics))
+    return tables
+
+
+def _compact(run: RunData, stats: SceneStats, published: list, name: str, title: str, paper: PaperTable | None, metrics: tuple[str, ...] = ()) -> Table:
+    """A compact table: a block per scope of `published` (or one pooled block), one measured row per
+    method row (and cell, when several test the scope's dataset), then the printed rows."""
+    metrics = metrics or tuple(dict.fromkeys(reference.suite_metric(r) for r in published))
+    scopes = list(dict.fromkeys((r.cell, r.dataset) for r in published)) or [("", "")]
+    blocks = [_compact_block(run, stats, cell, dataset, metrics, [r for r in published if (r.cell, r.dataset) == (cell, dataset)]) for cell, dataset in scopes]
+    note = "One value per method and metric over " + "; ".join(b.corner for b in blocks) + f" ({_scope_note(run)})."
+    if paper is not None:
+        note += f" Layout of {paper.table}."
+    return _table(run, name, title, note, blocks, _shown(run, metrics), set())
+
+
+def _compact_block(run: RunData, stats: SceneStats, cell: str, dataset: str, metrics: tuple[str, ...], published: list) -> Block:
+    """One scope of a compact table: `cell` "" = every cell (pooled when `dataset` is "" too)."""
+    datasets = [dataset] if dataset else list(pd.unique(run.main["dataset"]))
+    if not cell and not dataset:
+        sources, corner = [(None, m, m) for m in run.methods if stats.pools.get(m)], "every cell pooled" if len(run.cells) > 1 else f"cell {next(iter(run.cells))}"
+    else:
+        cells = [cell] if cell else [str(c) for c in pd.unique(run.main.loc[run.main["dataset"] == dataset, "cell"])]
+        sources = [(c, m, m if len(cells) == 1 else f"{m} [{c}]") for c in cells for m in run.methods if stats.has(m, c, dataset or None)]
+        corner = " / ".join(filter(None, [f"cell {cell}" if cell else "", dataset]))
+    columns = [Column(_metric_label(m), m, AVG) for m in metrics]
+    rows = []
+    for source_cell, method, shown in sources:
+        block = stats.block(method, source_cell, dataset or None)
+        row = row_of(run, method, [_number(block.get(m)) for m in metrics], _threshold(block))
+        row.method = shown
+        rows.append(row)
+    found = reference.reported_rows(columns, published, _protocol_threshold(run, datasets))
+    text_columns = _text_columns(metrics, rows, found)
+    rule = run.eval_config().rr_definition
+    for row in rows:
+        row.texts = [_rr_text(row.rr_threshold, rule) if c == "RR at" else "" for c in text_columns]
+    for row, printed in found:
+        row.texts = [_printed_text(c, row, printed, run.protocol_eval_config().rr_definition) for c in text_columns]
+    block = Block(corner, columns, rows + [row for row, _ in found], text_columns)
+    reference.fill_deltas(block, list(range(len(columns))))
+    return block
+
+
+def _text_columns(metrics: tuple[str, ...], rows: list[Row], found: list) -> list[str]:
+    """Venue (when a printed row has one), RR at (when the rows' RR thresholds differ), the switches and
+    settings of ablation rows."""
+    out = ["Venue"] if any(p.venue for _, p in found) else []
+    thresholds = {r.rr_threshold for r in rows + [r for r, _ in found]}
+    if "RR" in metrics and len(thresholds) > 1:
+        out.append("RR at")
+    out += list(dict.fromkeys(k for _, p in found for k in p.switches))
+    out += list(dict.fromkeys(k for _, p in found for k in p.settings))
+    return out
+
+
+def _printed_text(column: str, row: Row, printed, rule: str) -> str:
+    """A printed row's text cell: its venue, RR threshold, switch (✓) or setting."""
+    if column == "Venue":
+        return printed.venue
+    if column == "RR at":
+        return _rr_text(row.rr_threshold, rule)
+    if column in printed.switches:
+        return "✓" if printed.switches[column] else ""
+    value = printed.settings.get(column, "")
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _rr_text(threshold: float | None, rule: str) -> str:
+    """`5 cm` (RMSE threshold), `RTE < 2 m` (rule rte_rre), or `?` when unknown or several."""
+    if threshold is None:
+        return "?"
+    return f"RTE < {threshold:g} m" if rule == "rte_rre" else f"{threshold * 100:g} cm"
+
+
+def _scope_note(run: RunData) -> str:
+    if run.eval_config().averaging == "pairs":
+        return "means over all test pairs, averaging 'pairs'"
+    return "means over the test scenes; pooled over cells: the mean over every cell's test scenes (all the tables' columns)"
 
 
 def runtime_table(run: RunData) -> Table:
@@ -339,16 +378,13 @@ def runtime_table(run: RunData) -> Table:
         "All = predict + pose; FPS = 1000 / All. The first call of each worker (loading, warm-up) is timed apart "
         "(first call) and left out of the other columns."
     )
-    return Table("runtime", "Runtime per stage", note + _environment(run), [Block("Time (ms)", columns, rows)], *_marks(run), _definitions(run, ("runtime_s",)))
+    return _table(run, "runtime", "Runtime per stage", note + captions.environment(run), [Block("Time (ms)", columns, rows)], ("runtime_s",), set())
 
 
 def all_tables(run: RunData) -> list[Table]:
     """Every table a report writes, in the paper's order."""
     stats = SceneStats(run)
-    return [cross_scene_table(run, stats), per_dataset_table(run, stats), pose_error_table(run, stats), runtime_table(run)]
-
-
-# ---------------------------------------------------------------- captions
+    return [cross_scene_table(run, stats), per_dataset_table(run, stats), *compact_tables(run, stats), *pose_error_tables(run, stats), runtime_table(run)]
 
 
 def _metric_label(metric: str) -> str:
@@ -356,40 +392,6 @@ def _metric_label(metric: str) -> str:
     return f"{metric}/{unit}" if unit else metric
 
 
-def _caption(run: RunData, note: str) -> str:
-    """The table's own note and how many samples each method was scored on (main prior)."""
-    n = run.main.groupby("method").size()
-    counts = ", ".join(f"{m}: {int(n[m])}" for m in run.methods if m in n)
-    return f"{note} Samples per method: {counts}."
-
-
-def _definitions(run: RunData, metrics: tuple[str, ...]) -> dict[str, str]:
-    """The definitions (with thresholds) of the shown metrics exactly as the run's summary.json states
-    them, plus how poses, priors and averages were made when pose-based metrics are shown."""
-    definitions = run.definitions()
-    shown = [*metrics, *(CONTEXT_DEFINITIONS if set(metrics) & POSE_METRICS else ())]
-    found = {name: str(definitions[name]) for name in shown if name in definitions}
-    return found or {"definitions": "not recorded in this run's summary.json"}
-
-
-def _environment(run: RunData) -> str:
-    versions = run.config.get("versions", {})
-    text = ", ".join(f"{k} {v}" for k, v in versions.items())
-    return f" Versions: {text}." if text else ""
-
-
-def _marks(run: RunData) -> tuple[list[str], list[str]]:
-    """Warnings (leaking protocol) and footnotes (methods that use ground truth)."""
-    warnings = list(run.leak_warnings)
-    notes = []
-    oracles = [m for m in run.methods if m in run.oracle_methods]
-    if oracles:
-        notes.append(f"† {', '.join(oracles)} uses the ground truth (an upper bound and metric check, not a method); it is never bold.")
-    rgbd = [m for m in run.methods if m in run.rgbd_methods]
-    if rgbd:
-        notes.append(f"(RGB-D): {', '.join(rgbd)} also reads the image's depth map, which image-to-point-cloud methods do not get; never bold against image-only rows.")
-    in_process = [m for m in run.methods if m in run.in_process_methods]
-    if in_process:
-        notes.append(f"‡ {', '.join(in_process)} ran in the runner's process (debugging), not isolated: it could reach the ground truth.")
-    notes.append("Bold: the best value of each column (higher is better for IR, IR_px, FMR, RR, FPS; lower for RTE, RRE, RMSE and times).")
-    return warnings, notes
+def _slug(text: str) -> str:
+    """A file-name-safe form of a label (`tab:res_3` -> `tab_res_3`)."""
+    return re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_")

@@ -11,14 +11,15 @@ import pytest
 
 from i2pbench.evaluate import RESULT_COLUMNS, EvalConfig
 from i2pbench.reports.build import parse_formats, write_report
-from i2pbench.reports.figures import correspondence_figure, recall_at, rr_vs_prior_noise, rr_vs_threshold
+from i2pbench.geometry import invert
+from i2pbench.reports.figures import recall_at, rr_vs_prior_noise, rr_vs_threshold
 from i2pbench.reports.latex import escape, render_latex
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import RunFormatError, load_run
 from i2pbench.predictions import Prediction, write_predictions
 from i2pbench.runfiles import RunFiles
 from i2pbench.summary import run_summary
-from i2pbench.reports.tables import all_tables, cross_scene_table, per_dataset_table, pose_error_table, runtime_table, SceneStats
+from i2pbench.reports.tables import all_tables, cross_scene_table, per_dataset_table, pose_error_tables, runtime_table, SceneStats
 
 EVAL = EvalConfig(rr_threshold=0.025, bootstrap_samples=0)
 
@@ -117,13 +118,13 @@ def test_cross_scene_table_values_labels_avg_and_bold(run_dir):
 
 def test_lower_is_better_for_pose_errors_and_runtime(run_dir):
     run = load_run(run_dir)
-    pose = pose_error_table(run, SceneStats(run))
-    block, values = block_values(pose, "7scenes/fire")
+    pose = pose_error_tables(run, SceneStats(run))[0]
+    block, values = block_values(pose, "fire")
     rte = [c.metric for c in block.columns].index("RTE")
     assert values["weak"][rte] == pytest.approx(0.005)  # registered pairs only
     methods = [r.method for r in block.rows]
     assert {methods[i] for i in block.best()[rte]} == {"weak"}  # lower RTE is better; oracle (0.0) excluded
-    assert [b.corner for b in pose.blocks] == ["7scenes/fire", "7scenes/heads", "7scenes AVG"]
+    assert pose.name == "pose_errors_7scenes" and [b.corner for b in pose.blocks] == ["fire", "heads", "7scenes AVG"]
 
     timing = runtime_table(run)
     block = timing.blocks[0]
@@ -255,31 +256,97 @@ def test_figures_are_written(tmp_path, run_dir):
         assert image.shape[0] > 200 and image.std() > 0.01
 
 
-def test_correspondence_figure_marks_inliers(tmp_path):
-    from i2pbench.geometry import backproject, transform, invert
+def _colour_counts(image):
+    """(red, green) pixel counts of an RGB(A) float image: the outlier and inlier line colours."""
+    image = image[..., :3]
+    red = (image[..., 0] > 0.8) & (image[..., 1] < 0.2) & (image[..., 2] < 0.2)
+    green = (image[..., 1] > 0.7) & (image[..., 0] < 0.4) & (image[..., 2] < 0.4)
+    return int(red.sum()), int(green.sum())
+
+
+@pytest.fixture()
+def pictured_run(tmp_path):
+    """A one-sample RUN whose data has segments (slic), answered by `good` (30 of 40 correspondences
+    right) and `bad` (all 40 are 50 cm off, no pose: a failure)."""
+    from i2pbench.geometry import backproject, invert, transform
+    from i2pbench.segment import make_annotator
+    from i2pbench.segment.annotate import own_view
     from i2pbench.store import DatasetWriter
     from i2pbench.toy import toy_sample
 
     sample = toy_sample(3, dataset="7scenes", scene="fire")
-    writer = DatasetWriter(tmp_path / "data", "7scenes", "toy", "1", {})
+    sample = make_annotator("slic")(sample, [own_view(sample)])
+    writer = DatasetWriter(tmp_path / "data", "7scenes", "toy", "1", {"segmenter": "slic"})
     with writer.scene("fire") as sw:
         sw.add(sample)
     cam, uv = backproject(sample.depth_m, sample.intrinsics)
     pick = np.random.default_rng(0).choice(len(cam), 40, replace=False)
     points = transform(invert(sample.T_cam_from_cloud), cam[pick].astype(np.float64)).astype(np.float32)
-    points[:10] += np.float32(0.5)  # 10 of 40 correspondences are 50 cm off: outliers
-    rows = [row("m", "C", "fire", 0, 0.75, 0.01, sample_id=sample.sample_id)]
-    run_dir = write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire"])], methods=["m"], data=tmp_path / "data")
-    job = RunFiles(run_dir).predictions(rows[0]["job"])
-    job.parent.mkdir(parents=True)
-    write_predictions(job, [Prediction(sample.sample_id, uv[pick], points)])
-    path = correspondence_figure(load_run(run_dir), "m", sample.sample_id, tmp_path / "fig")
+    good = points.copy()
+    good[:10] += np.float32(0.5)  # 10 of 40 correspondences are 50 cm off: outliers
+    rows = [row("good", "C", "fire", 0, 0.75, 0.01, sample_id=sample.sample_id), row("bad", "C", "fire", 0, 0.0, np.nan, sample_id=sample.sample_id)]
+    run_dir = write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire"])], methods=["good", "bad"], data=tmp_path / "data")
+    for r, answer in zip(rows, (good, points + np.float32(0.5))):
+        job = RunFiles(run_dir).predictions(r["job"])
+        job.parent.mkdir(parents=True)
+        write_predictions(job, [Prediction(sample.sample_id, uv[pick], answer)])
+    return load_run(run_dir), sample
+
+
+def test_compare_figure_puts_methods_side_by_side_with_their_inliers(tmp_path, pictured_run):
     import matplotlib.image as mpimg
 
+    from i2pbench.reports.pictures import compare_figure, offset_view
+
+    run, sample = pictured_run
+    T_view = offset_view(sample)
+    gt_centre, view_centre = invert(sample.T_cam_from_cloud)[:3, 3], invert(T_view)[:3, 3]
+    assert np.linalg.norm(gt_centre - view_centre) > 0.2  # the cloud panel is seen from elsewhere than the camera
+    path = compare_figure(run, "C", sample.sample_id, ["good", "bad"], "a test", tmp_path / "fig")
+    assert path.name == f"compare_{sample.sample_id.replace('/', '__')}.png"
+    image = mpimg.imread(path)
+    half = image.shape[1] // 2
+    red_good, green_good = _colour_counts(image[:, :half])
+    red_bad, green_bad = _colour_counts(image[:, half:])
+    assert green_good > red_good > 50  # 30 green lines against 10 red ones
+    assert red_bad > 50 and red_bad > 10 * green_bad  # every line of `bad` is an outlier
+
+
+def test_compared_samples_pick_best_median_worst_and_a_failure(tmp_path):
+    from i2pbench.reports.run_data import compared_methods, compared_samples
+
+    rmse = {"good": [0.01, 0.02, 0.03, 0.04, 0.05], "other": [0.03, 0.01, 0.05, 0.02, np.nan]}
+    rows = [row(m, "C", "fire", f, 0.5, r) for m, values in rmse.items() for f, r in enumerate(values)]
+    rows += [row("oracle", "C", "fire", f, 1.0, 0.0) for f in range(5)]
+    run = load_run(write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire"])], methods=["oracle", "good", "other"]))
+    assert compared_methods(run) == ["good", "other", "oracle"]  # the oracle last
+    picks = compared_samples(run)
+    # median RMSE of good and other per frame: 0.02, 0.015, 0.04, 0.03, inf (other failed on frame 4)
+    assert [(sid.rsplit("/", 1)[1], why.split(" ")[0]) for _, sid, why in picks] == [("1", "best"), ("0", "median"), ("2", "worst"), ("4", "a")]
+    assert "1 of 2 method rows failed" in picks[-1][2]
+
+
+def test_segments_figure_shows_2d_3d_and_edges(tmp_path, pictured_run):
+    import matplotlib.image as mpimg
+
+    from i2pbench.reports.pictures import segments_figure
+
+    run, sample = pictured_run
+    assert run.segmentation() == {"7scenes": [{"segmenter": "slic", "options": {}}]}
+    path = segments_figure(run, sample.sample_id, tmp_path / "fig")
+    assert path.name == f"segments_{sample.sample_id.replace('/', '__')}.png"
     image = mpimg.imread(path)[..., :3]
-    red = (image[..., 0] > 0.8) & (image[..., 1] < 0.2) & (image[..., 2] < 0.2)
-    green = (image[..., 1] > 0.7) & (image[..., 0] < 0.4) & (image[..., 2] < 0.4)
-    assert red.sum() > 50 and green.sum() > red.sum()  # 30 green lines against 10 red ones
+    thirds = [image[:, k * image.shape[1] // 3 : (k + 1) * image.shape[1] // 3] for k in range(3)]
+    assert all(t.std() > 0.05 for t in thirds)  # three drawn panels
+
+
+def test_all_figures_of_a_pictured_run(tmp_path, pictured_run):
+    from i2pbench.reports.figures import all_figures
+
+    run, sample = pictured_run
+    names = sorted(p.name for p in all_figures(run, tmp_path / "fig"))
+    stem = sample.sample_id.replace("/", "__")
+    assert names == [f"compare_{stem}.png", "rr_vs_prior_noise.png", "rr_vs_rmse_threshold.png", f"segments_{stem}.png"]
 
 
 def test_shipped_protocol_labels_and_sweep_rows(tmp_path):
@@ -309,8 +376,8 @@ def test_datasets_without_depth_show_pixel_ir(tmp_path):
     cells = [{"name": "K", "label": "fine-tuned on KITTI 00-08", "train": [{"dataset": "kitti", "scenes": ["00"]}], "test": [{"dataset": "kitti", "scene": "09"}]}]
     run = load_run(write_run(tmp_path / "run", rows, cells, methods=["a", "b"]))
     stats = SceneStats(run)
-    pose = pose_error_table(run, stats)
-    block, values = block_values(pose, "kitti/09")
+    pose = pose_error_tables(run, stats)[0]
+    block, values = block_values(pose, "09")
     assert [c.label for c in block.columns] == ["IR_px", "RR", "RTE/m", "RRE/deg"]
     assert values["b"][0] == pytest.approx(0.5) and values["a"][2] == pytest.approx(0.2)
     assert [{block.rows[i].method for i in b} for b in block.best()] == [{"b"}, {"a", "b"}, {"a"}, {"a", "b"}]  # a tie bolds both
@@ -320,7 +387,7 @@ def test_datasets_without_depth_show_pixel_ir(tmp_path):
 
 def test_classify_correspondences_without_depth_uses_pixel_radius(tmp_path):
     from i2pbench.geometry import project, transform
-    from i2pbench.reports.figures import classify_correspondences
+    from i2pbench.reports.pictures import classify_correspondences
     from i2pbench.toy import toy_sample
 
     sample = toy_sample(5)

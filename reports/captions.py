@@ -1,0 +1,112 @@
+"""What every table's caption and footnotes say besides its own note: samples per method, the pose
+prior, the segmentation the data was made with (against the paper's FastSAM / SAM3D), the metric
+variant in force, the metric definitions as the run's summary.json states them, and the marks."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+from i2pbench.config import from_mapping
+from i2pbench.errors import I2PBenchError
+from i2pbench.segment import SEGMENTERS, EdgeConfig, FusionConfig
+
+from .model import Row
+from .run_data import RunData
+
+# Metrics scored from an estimated pose; their captions also carry how the pose was estimated.
+POSE_METRICS = {"RR", "RMSE", "RRE", "RTE"}
+CONTEXT_DEFINITIONS = ("pose", "prior", "averaging")
+# 2D segmenters of the SAM family (the paper: FastSAM for images, SAM3D fusion for the map).
+SAM_SEGMENTERS = {"sam", "mobile_sam"}
+PAPER_SEGMENTATION = "the paper segments images with FastSAM and the map with SAM3D (SAM-segmented RGB-D frames fused into the cloud)"
+
+
+def caption(run: RunData, note: str) -> str:
+    """A table's own note, the samples per method (main prior), the prior, the segmentation and the variant."""
+    n = run.main.groupby("method").size()
+    counts = ", ".join(f"{m}: {int(n[m])}" for m in run.methods if m in n)
+    return f"{note} Samples per method: {counts}. {prior_text(run)} {segmentation_text(run)} Metrics: {variant(run)}"
+
+
+def variant(run: RunData) -> str:
+    """The metric variant the run was scored with (summary.json's `variant` definition)."""
+    return str(run.definitions().get("variant", "2D3D-MATR definitions (no variant recorded in this run's summary.json)."))
+
+
+def prior_text(run: RunData) -> str:
+    """The pose prior of the tables (the main level)."""
+    prior = run.prior
+    if not prior:
+        return "Pose prior: not recorded."
+    return f"Pose prior: the GT pose perturbed by exactly {prior['rotation_deg']:g}° about a random axis and {prior['translation_m'] * 100:g} cm in a random direction per sample."
+
+
+def segmentation_text(run: RunData) -> str:
+    """How each tested dataset's segments were made (segmenter, its options, fusion and edge settings),
+    and whether that is the paper's segmentation (a SAM model) or another segmenter."""
+    by_dataset = run.segmentation()
+    used = {r["segmenter"] for records in by_dataset.values() for r in records if r}
+    if not used:
+        return f"Segmentation: the data has none ({PAPER_SEGMENTATION})."
+    parts = [f"{dataset}: " + " | ".join(_record_text(r) for r in records) for dataset, records in by_dataset.items()]
+    others = sorted(used - SAM_SEGMENTERS)
+    verdict = f"this data used {', '.join(others)}, not a SAM model" if others else "this data used a SAM model (not FastSAM) with SAM3D-style fusion"
+    return f"Segmentation ({PAPER_SEGMENTATION}; {verdict}): " + "; ".join(parts) + "."
+
+
+def _record_text(record: dict[str, Any] | None) -> str:
+    """`slic (n_segments=48, ...), 3D fusion (max_frames=12, ...), edges (...)`, defaults filled in."""
+    if record is None:
+        return "no segments"
+    name, options = record["segmenter"], record.get("options") or {}
+    try:
+        sections = {
+            name: asdict(from_mapping(SEGMENTERS.get(name).Config, options.get("segmenter"), f"segmenter {name}")),
+            "3D fusion": asdict(from_mapping(FusionConfig, options.get("fusion"), "fusion")),
+            "edges": asdict(from_mapping(EdgeConfig, options.get("edges"), "edges")),
+        }
+    except I2PBenchError:  # a segmenter this install does not know: its options as recorded
+        sections = {name: options}
+    return ", ".join(f"{key} ({', '.join(f'{k}={v}' for k, v in values.items())})" for key, values in sections.items())
+
+
+def definitions(run: RunData, metrics: tuple[str, ...]) -> dict[str, str]:
+    """The definitions (with thresholds) of the shown metrics exactly as the run's summary.json states
+    them, plus how poses, priors and averages were made when pose-based metrics are shown."""
+    stated = run.definitions()
+    shown = [*metrics, *(CONTEXT_DEFINITIONS if set(metrics) & POSE_METRICS else ())]
+    found = {name: str(stated[name]) for name in shown if name in stated}
+    return found or {"definitions": "not recorded in this run's summary.json"}
+
+
+def environment(run: RunData) -> str:
+    versions = run.config.get("versions", {})
+    text = ", ".join(f"{k} {v}" for k, v in versions.items())
+    return f" Versions: {text}." if text else ""
+
+
+def marks(run: RunData, rows: list[Row]) -> tuple[list[str], list[str]]:
+    """Warnings (leaking protocol) and footnotes (methods that use ground truth, read depth, ran in
+    process; the paper's reported rows among `rows`, with the notes the protocol gives them)."""
+    warnings = list(run.leak_warnings)
+    notes = []
+    oracles = [m for m in run.methods if m in run.oracle_methods]
+    if oracles:
+        notes.append(f"† {', '.join(oracles)} uses the ground truth (an upper bound and metric check, not a method); it is never bold.")
+    rgbd = [m for m in run.methods if m in run.rgbd_methods]
+    if rgbd:
+        notes.append(f"(RGB-D): {', '.join(rgbd)} also reads the image's depth map, which image-to-point-cloud methods do not get; never bold against image-only rows.")
+    in_process = [m for m in run.methods if m in run.in_process_methods]
+    if in_process:
+        notes.append(f"‡ {', '.join(in_process)} ran in the runner's process (debugging), not isolated: it could reach the ground truth.")
+    reported = [r for r in rows if r.reported]
+    if reported:
+        notes.append(
+            "Italic rows marked (reported): the numbers the paper prints, from the protocol's [[published]] rows, under the protocol's own "
+            "evaluation settings; never bold. A † in their names is the paper's own mark, not this suite's. "
+            f"{'Δ: the measured value minus the reported one of the row whose `matches` names the method row (empty when none does, or for RR at another threshold).' if any(r.matches for r in reported) else ''}"
+        )
+        notes += list(dict.fromkeys(f"{r.method} (reported): {note}." for r in reported for note in [r.note] if note))
+    notes.append("Bold: the best measured value of each column (higher is better for IR, IR_px, FMR, RR, FPS; lower for RTE, RRE, RMSE and times).")
+    return warnings, notes
