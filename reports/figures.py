@@ -40,6 +40,7 @@ def rr_vs_threshold(run: RunData, out: Path) -> Path:
     plt = pyplot()
     config = run.eval_config()
     quantity = "RTE" if config.rr_definition == "rte_rre" else "RMSE"
+    scale, unit = (1.0, "m") if quantity == "RTE" else (100.0, "cm")
     cells = list(pd.unique(run.main["cell"]))
     fig, axes = plt.subplots(1, len(cells), figsize=(5.2 * len(cells), 4), squeeze=False, layout="constrained")
     for ax, cell in zip(axes[0], cells):
@@ -51,10 +52,10 @@ def rr_vs_threshold(run: RunData, out: Path) -> Path:
         for method in run.methods:
             part = frame[frame["method"] == method]
             if len(part):
-                ax.plot(grid * 100, recall_at(part, grid, config), label=label_of(run, method), linestyle="--" if method in run.oracle_methods else "-")
+                ax.plot(grid * scale, recall_at(part, grid, config), label=label_of(run, method), linestyle="--" if method in run.oracle_methods else "-")
         for threshold in thresholds:
-            ax.axvline(threshold * 100, color="gray", linestyle=":", label=f"run's RR threshold {threshold * 100:g} cm")
-        ax.set(xlabel=f"{quantity} threshold (cm)", ylabel="RR", ylim=(-0.02, 1.02), title=f"cell {cell}")
+            ax.axvline(threshold * scale, color="gray", linestyle=":", label=f"run's RR threshold {threshold * scale:g} {unit}")
+        ax.set(xlabel=f"{quantity} threshold ({unit})", ylabel="RR", ylim=(-0.02, 1.02), title=f"cell {cell}")
         ax.grid(alpha=0.3)
     legend_below(fig, axes[0])
     rule = f" (and RRE < {config.rr_rre_deg:g}°, the run's rule)" if quantity == "RTE" else ""

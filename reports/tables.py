@@ -281,7 +281,7 @@ def _compact(run: RunData, stats: SceneStats, published: list, name: str, title:
     metrics = metrics or tuple(dict.fromkeys(reference.suite_metric(r) for r in published))
     scopes = list(dict.fromkeys((r.cell, r.dataset) for r in published)) or [("", "")]
     blocks = [_compact_block(run, stats, cell, dataset, metrics, [r for r in published if (r.cell, r.dataset) == (cell, dataset)]) for cell, dataset in scopes]
-    note = "One value per method and metric over " + "; ".join(b.corner for b in blocks) + f" ({_scope_note(run)})."
+    note = "One value per method and metric over " + "; ".join(b.corner for b in blocks) + f" ({_scope_note(run, ('', '') in scopes)})."
     if paper is not None:
         note += f" Layout of {paper.table}."
     return _table(run, name, title, note, blocks, _shown(run, metrics), set())
@@ -309,7 +309,7 @@ def _compact_block(run: RunData, stats: SceneStats, cell: str, dataset: str, met
     for row in rows:
         row.texts = [_rr_text(row.rr_threshold, rule) if c == "RR at" else "" for c in text_columns]
     for row, printed in found:
-        row.texts = [_printed_text(c, row, printed, run.protocol_eval_config().rr_definition) for c in text_columns]
+        row.texts = [_printed_text(c, row, columns, printed, run.protocol_eval_config().rr_definition) for c in text_columns]
     block = Block(corner, columns, rows + [row for row, _ in found], text_columns)
     reference.fill_deltas(block, list(range(len(columns))))
     return block
@@ -327,12 +327,13 @@ def _text_columns(metrics: tuple[str, ...], rows: list[Row], found: list) -> lis
     return out
 
 
-def _printed_text(column: str, row: Row, printed, rule: str) -> str:
-    """A printed row's text cell: its venue, RR threshold, switch (✓) or setting."""
+def _printed_text(column: str, row: Row, columns: list[Column], printed, rule: str) -> str:
+    """A printed row's text cell: its venue, RR threshold (none when it prints no RR), switch (✓) or setting."""
     if column == "Venue":
         return printed.venue
     if column == "RR at":
-        return _rr_text(row.rr_threshold, rule)
+        printed_rr = [v for v, c in zip(row.values, columns) if c.metric == "RR"]
+        return _rr_text(row.rr_threshold, rule) if any(math.isfinite(v) for v in printed_rr) else ""
     if column in printed.switches:
         return "✓" if printed.switches[column] else ""
     value = printed.settings.get(column, "")
@@ -346,10 +347,10 @@ def _rr_text(threshold: float | None, rule: str) -> str:
     return f"RTE < {threshold:g} m" if rule == "rte_rre" else f"{threshold * 100:g} cm"
 
 
-def _scope_note(run: RunData) -> str:
+def _scope_note(run: RunData, pooled: bool) -> str:
     if run.eval_config().averaging == "pairs":
         return "means over all test pairs, averaging 'pairs'"
-    return "means over the test scenes; pooled over cells: the mean over every cell's test scenes (all the tables' columns)"
+    return "means over the test scenes" + ("; pooled: over every cell's test scenes, i.e. all the tables' columns" if pooled else "")
 
 
 def runtime_table(run: RunData) -> Table:

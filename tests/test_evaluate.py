@@ -361,6 +361,24 @@ def test_evaluate_end_to_end_with_perfect_predictions(dataset, tmp_path):
         assert all(k in block for k in ("IR", "IR_px", "FMR", "RR", "RMSE", "RRE", "RTE", "n_samples", "n_failed"))
 
 
+def test_evaluate_takes_the_variant_options(dataset, tmp_path):
+    data, samples = dataset
+    preds = [Prediction(s.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=_rotated_answer(s, 0.3).T_cam_from_cloud) for s in samples]
+    pred_path = write_predictions(tmp_path / "pred.parquet", preds)
+    args = ["evaluate", "--data", str(data), "--predictions", str(pred_path), "--no-progress", "--rr-rule", "rte_rre", "--rr-rte", "0.5", "--rr-rre", "6", "--averaging", "pairs"]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "geodesic")])
+    assert result.exit_code == 0, result.output
+    assert pd.read_parquet(tmp_path / "geodesic" / "results.parquet")["RR"].tolist() == [1.0, 1.0, 1.0]  # 0.3 m, 4.9996 deg
+    result = CliRunner().invoke(app, [*args, "--rre", "euler_sum", "--out", str(tmp_path / "euler")])
+    assert pd.read_parquet(tmp_path / "euler" / "results.parquet")["RR"].tolist() == [0.0, 0.0, 0.0]  # 7 deg
+    summary = json.loads((tmp_path / "euler" / "summary.json").read_text())
+    assert summary["overall"]["RRE_all"] == pytest.approx(7.0) and summary["config"]["averaging"] == "pairs"
+    result = CliRunner().invoke(app, [*args, "--label", "mine", "--rr-threshold-method", "mine=0.2", "--out", str(tmp_path / "mine")])
+    assert pd.read_parquet(tmp_path / "mine" / "results.parquet")["rr_threshold"].tolist() == [0.2, 0.2, 0.2]
+    bad = CliRunner().invoke(app, [*args, "--rre", "quaternion", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code != 0 and "rre_definition" in bad.output
+
+
 def test_evaluate_counts_missing_and_filters_scenes(dataset, tmp_path):
     data, samples = dataset
     pred_path = write_predictions(tmp_path / "pred.parquet", [perfect(samples[0])])

@@ -9,64 +9,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from i2pbench.evaluate import RESULT_COLUMNS, EvalConfig
-from i2pbench.reports.build import parse_formats, write_report
+from report_fixtures import EVAL, block_values, cell_entry, row, write_run
+
 from i2pbench.geometry import invert
+from i2pbench.predictions import Prediction, write_predictions
+from i2pbench.reports.build import parse_formats, write_report
 from i2pbench.reports.figures import recall_at, rr_vs_prior_noise, rr_vs_threshold
 from i2pbench.reports.latex import escape, render_latex
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import RunFormatError, load_run
-from i2pbench.predictions import Prediction, write_predictions
+from i2pbench.reports.tables import SceneStats, all_tables, cross_scene_table, per_dataset_table, pose_error_tables, runtime_table
 from i2pbench.runfiles import RunFiles
-from i2pbench.summary import run_summary
-from i2pbench.reports.tables import all_tables, cross_scene_table, per_dataset_table, pose_error_tables, runtime_table, SceneStats
-
-EVAL = EvalConfig(rr_threshold=0.025, bootstrap_samples=0)
-
-
-def row(method, cell, scene, frame, IR, RMSE, RRE=1.0, RTE=0.01, runtime=0.1, dataset="7scenes", **extra):
-    """One results row as the runner writes it; RR follows from RMSE and the threshold."""
-    ok = np.isfinite(RMSE)
-    values = {c: np.nan for c in RESULT_COLUMNS}
-    values.update(
-        sample_id=f"{dataset}/{scene}/seq-01/{frame}", dataset=dataset, scene=scene, split="test", IR=IR, IR_px=IR,
-        FMR=float(IR >= 0.1), FMR_px=float(IR >= 0.1), RR=float(ok and RMSE < EVAL.rr_threshold), RMSE=RMSE,
-        RRE=RRE if ok else np.nan, RTE=RTE if ok else np.nan, n_corr=100, IR_no_depth_share=0.0, n_pnp_inliers=50,
-        pose_source="estimated", status="ok" if ok else "failed_pose", message="", rr_threshold=EVAL.rr_threshold,
-        runtime_s=runtime, method=method, cell=cell, test=scene, prior_rotation_deg=5.0, prior_translation_m=0.1,
-        prior_level="main", privileged=method == "oracle", isolated=method != "oracle", inputs="", job=f"{method}-{cell}-{scene}",
-    )
-    values.update(extra)
-    return values
-
-
-def cell_entry(name, train, tests, label=""):
-    return {
-        "name": name, "label": label,
-        "train": [{"dataset": "7scenes", "scenes": [train], "splits": ["train"]}],
-        "test": [{"dataset": "7scenes", "scene": t, "label": "", "splits": ["test"]} for t in tests],
-    }
-
-
-def write_run(path, rows, cells, methods=("matr_like", "weak", "oracle"), summary_extra=None, data=None, tests=None):
-    """RUN/results.parquet, config.json and the summary.json the runner's summary module builds from them."""
-    path.mkdir(parents=True, exist_ok=True)
-    frame = pd.DataFrame(rows)
-    frame.to_parquet(path / "results.parquet", index=False)
-    if tests is None:
-        tests = {}
-        for c in cells:
-            keys = frame.loc[frame["cell"] == c["name"], ["dataset", "scene", "test"]].drop_duplicates()
-            tests[c["name"]] = [{"label": t, "key": f"{d}/{s}", "dataset": d, "scene": s} for d, s, t in keys.itertuples(index=False)]
-    run = {
-        "run_format_version": 2, "missing_tests": [], "tests": {c["name"]: tests.get(c["name"], []) for c in cells},
-        "protocol": {"name": "handmade", "cells": cells, "prior": {"rotation_deg": 5.0, "translation_m": 0.1, "seed": 0, "sweep": []}},
-        "methods": {m: {"name": m, "uses_ground_truth": m == "oracle", "config": {}, "inputs": []} for m in methods},
-    }
-    summary = {**run_summary(run, frame, EVAL, {}), **(summary_extra or {})}
-    (path / "summary.json").write_text(json.dumps(summary))
-    (path / "config.json").write_text(json.dumps({"data": str(data) if data else "", "versions": {"numpy": np.__version__}, "run": run}))
-    return path
 
 
 @pytest.fixture()
@@ -90,11 +43,6 @@ def run_dir(tmp_path):
         for f in range(2):
             rows.append(row("oracle", "C", scene, f, 1.0, 0.0, RRE=0.0, RTE=0.0, runtime=0.01, time_backbone_s=np.nan, time_matching_s=np.nan))
     return write_run(tmp_path / "run", rows, [cell_entry("C", "chess", ["fire", "heads"])])
-
-
-def block_values(table, corner):
-    block = next(b for b in table.blocks if b.corner == corner)
-    return block, {r.method: r.values for r in block.rows}
 
 
 def test_cross_scene_table_values_labels_avg_and_bold(run_dir):
