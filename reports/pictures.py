@@ -114,7 +114,10 @@ def compare_figure(run: RunData, cell: str, sample_id: str, methods: list[str], 
     picture = np.concatenate([sample.image, render_view(sample, T_view)], axis=0)
     plt = pyplot()
     fig, axes = plt.subplots(1, len(methods), figsize=(4.2 * len(methods), 7.2), squeeze=False, layout="constrained")
-    rules = {_panel(ax, run, sample, picture, T_view, method, cell, max_lines, seed) for ax, method in zip(axes[0], methods)} - {""}
+    rules = set()
+    for ax, method in zip(axes[0], methods):
+        rules.add(_panel(ax, run, sample, picture, T_view, method, cell, max_lines, seed))
+    rules.discard("")
     rule = f"; green inlier, red outlier ({', '.join(sorted(rules))})" if rules else ""
     suptitle(fig, run, f"{sample_id} (cell {cell}): {why}\ntop: the image; bottom: the cloud seen 30° aside and 20° above the camera{rule}")
     return save(fig, out / f"compare_{file_stem(sample_id)}.png")

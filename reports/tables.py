@@ -74,10 +74,6 @@ class SceneStats:
         """A scene's mean (`name` = dataset/scene); NaN when absent."""
         return _number(self.block(method, cell, scene=name).get(metric))
 
-    def dataset(self, method: str, cell: str, dataset: str, metric: str) -> float:
-        """A dataset's value (mean over its scenes, or pairs); NaN when absent."""
-        return _number(self.block(method, cell, dataset).get(metric))
-
 
 def _number(value) -> float:
     return math.nan if value is None else float(value)

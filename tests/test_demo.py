@@ -30,7 +30,7 @@ def test_demo_writes_every_stage(demo):
     assert result.reused == []
     assert [line.split(":")[0] for line in lines if line.startswith("[")] == ["[1/4] raw", "[2/4] data", "[3/4] run", "[4/4] report"]
     assert (out / "report" / "report.md").is_file() and (out / "report" / "tables.tex").is_file()
-    assert any(p.name.startswith("correspondences_oracle_") for p in result.figures)
+    assert any(p.name.startswith("compare_") for p in result.figures) and any(p.name.startswith("segments_") for p in result.figures)
 
 
 def test_demo_numbers(demo):
