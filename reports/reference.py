@@ -106,16 +106,16 @@ def reported_rows(columns: Sequence[Column], rows: Sequence[PublishedRow], rr_th
 
 
 def fill_deltas(block: Block, delta_columns: list[int]) -> None:
-    """Give the block "measured minus reported" columns at `delta_columns` when some measured row has a
-    reported row whose `matches` names it (the first such); an RR column compares only at one threshold."""
+    """Give the block "measured minus reported" columns, those of `delta_columns` where some measured row
+    has a value and a reported row whose `matches` names it (the first such) has one too; an RR column
+    compares only at one threshold."""
     reported = [r for r in block.rows if r.reported and r.matches]
     pairs = {id(m): next((r for r in reported if r.matches == m.label), None) for m in block.rows if not m.reported}
-    if not delta_columns or not any(pairs.values()):
-        return
-    block.delta_columns = delta_columns
+    deltas = {id(row): [_delta(row, pairs.get(id(row)), c, block.columns[c]) for c in delta_columns] for row in block.rows}
+    kept = [k for k in range(len(delta_columns)) if any(math.isfinite(d[k]) for d in deltas.values())]
+    block.delta_columns = [delta_columns[k] for k in kept]
     for row in block.rows:
-        ref = pairs.get(id(row))
-        row.deltas = [_delta(row, ref, c, block.columns[c]) for c in delta_columns]
+        row.deltas = [deltas[id(row)][k] for k in kept] if kept else []
 
 
 def _delta(row: Row, ref: Row | None, c: int, column: Column) -> float:

@@ -22,7 +22,7 @@ from typing import Any
 
 import pandas as pd
 
-from i2pbench.published import AVG
+from i2pbench.published import AVG, PublishedRow
 
 from . import captions, reference
 from .labels import column_label, scene_labels
@@ -151,7 +151,7 @@ def _protocol_threshold(run: RunData, datasets: list[str]) -> float | None:
     return values.pop() if len(values) == 1 else None
 
 
-def _published(run: RunData, layout: str, cell: str | None, dataset: str | None) -> list:
+def _published(run: RunData, layout: str, cell: str | None, dataset: str | None) -> list[PublishedRow]:
     """The protocol's printed rows of a layout that belong to a block of `cell` and `dataset`."""
     return [r for r in reference.of_layout(run.published, layout) if reference.fits(r, cell, dataset, len(run.cells))]
 
@@ -271,7 +271,7 @@ def compact_tables(run: RunData, stats: SceneStats) -> list[Table]:
     return tables
 
 
-def _compact(run: RunData, stats: SceneStats, published: list, name: str, title: str, paper: PaperTable | None, metrics: tuple[str, ...] = ()) -> Table:
+def _compact(run: RunData, stats: SceneStats, published: list[PublishedRow], name: str, title: str, paper: PaperTable | None, metrics: tuple[str, ...] = ()) -> Table:
     """A compact table: a block per scope of `published` (or one pooled block), one measured row per
     method row (and cell, when several test the scope's dataset), then the printed rows."""
     metrics = metrics or tuple(dict.fromkeys(reference.suite_metric(r) for r in published))
@@ -283,7 +283,7 @@ def _compact(run: RunData, stats: SceneStats, published: list, name: str, title:
     return _table(run, name, title, note, blocks, _shown(run, metrics), set())
 
 
-def _compact_block(run: RunData, stats: SceneStats, cell: str, dataset: str, metrics: tuple[str, ...], published: list) -> Block:
+def _compact_block(run: RunData, stats: SceneStats, cell: str, dataset: str, metrics: tuple[str, ...], published: list[PublishedRow]) -> Block:
     """One scope of a compact table: `cell` "" = every cell (pooled when `dataset` is "" too)."""
     datasets = [dataset] if dataset else list(pd.unique(run.main["dataset"]))
     if not cell and not dataset:
@@ -311,7 +311,7 @@ def _compact_block(run: RunData, stats: SceneStats, cell: str, dataset: str, met
     return block
 
 
-def _text_columns(metrics: tuple[str, ...], rows: list[Row], found: list) -> list[str]:
+def _text_columns(metrics: tuple[str, ...], rows: list[Row], found: list[tuple[Row, PublishedRow]]) -> list[str]:
     """Venue (when a printed row has one), RR at (when the rows' RR thresholds differ), the switches and
     settings of ablation rows."""
     out = ["Venue"] if any(p.venue for _, p in found) else []
@@ -323,7 +323,7 @@ def _text_columns(metrics: tuple[str, ...], rows: list[Row], found: list) -> lis
     return out
 
 
-def _printed_text(column: str, row: Row, columns: list[Column], printed, rule: str) -> str:
+def _printed_text(column: str, row: Row, columns: list[Column], printed: PublishedRow, rule: str) -> str:
     """A printed row's text cell: its venue, RR threshold (none when it prints no RR), switch (✓) or setting."""
     if column == "Venue":
         return printed.venue
