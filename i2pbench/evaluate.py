@@ -2,7 +2,7 @@
 
 Used by `i2pbench evaluate`, by the benchmark's scoring stage (`i2pbench.scoring`) and by tests:
 - `pose_of(prediction, K, config)` -> the pose a prediction is scored with (its own, or PnP-RANSAC);
-- `score_sample(sample, prediction, config, pose=None)` -> one results row (dict);
+- `score_sample(sample, prediction, config, pose=None, method=None)` -> one results row (dict);
 - `score_predictions(samples, predictions, config)` -> results DataFrame.
 Metric definitions follow 2D3D-MATR by default (docs/metrics.md, REFERENCE.md section 2); `EvalConfig` selects the
 named variants other papers use (Euler-sum RRE, RR on RTE and RRE, pair means, per-method RR thresholds);
@@ -27,11 +27,11 @@ from .config import check_choice, from_mapping
 from .errors import DataError
 from .geometry import is_rigid, seed_for
 from .metrics import (
+    euler_sum_error_deg,
     inlier_ratio_3d,
     inlier_ratio_depth_only,
     inlier_ratio_px,
     metric_scale,
-    euler_sum_error_deg,
     registration_rmse,
     rotation_error_deg,
     translation_error,
@@ -285,7 +285,7 @@ def variant_text(config: EvalConfig) -> str:
     if config.rre_definition != "geodesic":
         changed.append(f"rre_definition = {config.rre_definition} (RRE: {RRE_DEFINITIONS[config.rre_definition]})")
     if config.rr_definition != "rmse":
-        changed.append(f"rr_definition = {config.rr_definition} (RR: RTE < {config.rr_rte_m} m and RRE < {config.rr_rre_deg} deg)")
+        changed.append(f"rr_definition = {config.rr_definition} (RR: {RR_DEFINITIONS[config.rr_definition]}, RTE < {config.rr_rte_m} m and RRE < {config.rr_rre_deg} deg)")
     if config.averaging != "scene_then_dataset":
         changed.append(f"averaging = {config.averaging} (dataset and overall values: {AVERAGINGS[config.averaging]})")
     if config.rr_threshold_by_method:

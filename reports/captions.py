@@ -19,7 +19,7 @@ POSE_METRICS = {"RR", "RMSE", "RRE", "RTE"}
 CONTEXT_DEFINITIONS = ("pose", "prior", "averaging")
 # 2D segmenters of the SAM family (the paper: FastSAM for images, SAM3D fusion for the map).
 SAM_SEGMENTERS = {"sam", "mobile_sam"}
-PAPER_SEGMENTATION = "the paper segments images with FastSAM and the map with SAM3D (SAM-segmented RGB-D frames fused into the cloud)"
+PAPER_SEGMENTATION = "the paper segments images with FastSAM and the map with SAM3D, i.e. SAM-segmented RGB-D frames fused into the cloud"
 
 
 def caption(run: RunData, note: str) -> str:

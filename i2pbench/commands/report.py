@@ -13,8 +13,10 @@ def main(
     formats: str = typer.Option("latex,markdown,csv", "--format", help="Comma-separated table formats: latex, markdown, csv."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Also draw the PNG figures."),
 ) -> None:
-    """Paper-style tables (IR/RR per scene, per dataset, pose errors, runtime per stage) and figures
-    (RR against the RMSE threshold and the prior noise, correspondence pictures) of a run."""
+    """The paper's tables (IR/RR per scene and per dataset, the compact and pooled tables, pose errors per
+    dataset, runtime per stage), with the paper's printed rows beside the measured ones, and figures (RR
+    against its threshold and the prior noise, methods' correspondences side by side, segments) of a run;
+    see docs/report.md."""
     from ..reports.build import parse_formats, write_report
 
     try:
