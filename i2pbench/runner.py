@@ -29,6 +29,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from . import __version__
+from .config import to_mapping
 from .errors import ConfigError, NotFoundError, RunConfigError
 from .evaluate import EvalConfig
 from .executor import ExecutorConfig, map_tasks
@@ -259,6 +260,7 @@ def run_benchmark(
         "tests": _tests(plan),
         "missing_tests": plan.missing,
         "jobs": [j.key for j in plan.jobs],
+        "published": [to_mapping(r) for r in protocol.published],  # the paper's numbers, shown beside the measured ones
     }
     roots = {name: str(index.root.resolve()) for name, index in indexes.items()}
     write_json_atomic(files.config, {"resolved": resolved, "run": run, "protocol_source": protocol.source, "data": roots.get(DEFAULT_DATA, next(iter(roots.values()))), "data_roots": roots, "models": str(store), "evaluation": protocol.evaluation.to_dict(), "failed_jobs": failed_jobs, **run_info})
