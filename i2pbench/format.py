@@ -1,17 +1,25 @@
-"""The I2P sample format (format_version 1): the Parquet schema and the conventions it encodes.
+"""The I2P sample format: the Parquet schemas of both versions, the media encodings and the conventions.
 
-One row is one image-to-point-cloud sample. Column names and types are a public contract.
+format_version 2 (written): per scene, sample tables `part-NNNNN.parquet` (one row per image sample, one
+row group per sample) and cloud tables `clouds-NNNNN.parquet` (one row per cloud point, one row group per
+cloud); a sample names its cloud by `cloud_id`, so a fragment's cloud is stored once however many images
+are paired with it. format_version 1 (read, and migrated by `i2pbench migrate`): one table whose rows
+hold their cloud as nested lists. Column names and types are a public contract; see docs/format.md.
 """
 
 from __future__ import annotations
 
 import functools
 import io
+from dataclasses import dataclass
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-FORMAT_VERSION = 1
+from .config import check_choice
+
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 METADATA_KEY = b"i2pbench"
 
 CONVENTIONS = {
@@ -26,34 +34,89 @@ CONVENTIONS = {
 
 EDGE_TYPE = pa.struct([("i", pa.int32()), ("j", pa.int32()), ("iou", pa.float32())])
 
-SAMPLE_SCHEMA = pa.schema(
+_IDS = [
+    ("sample_id", pa.string()),
+    ("dataset", pa.string()),
+    ("scene", pa.string()),
+    ("sequence", pa.string()),
+    ("frame", pa.int32()),
+    ("split", pa.string()),
+    ("image", pa.binary()),
+    ("image_width", pa.int32()),
+    ("image_height", pa.int32()),
+    ("depth", pa.binary()),
+    ("depth_scale", pa.float32()),
+    ("intrinsics", pa.list_(pa.float64(), 9)),
+]
+_GT = [
+    ("T_cam_from_cloud", pa.list_(pa.float64(), 16)),
+    ("overlap", pa.float32()),
+    ("seg2d", pa.binary()),
+]
+
+SAMPLE_SCHEMA_V1 = pa.schema(
     [
-        ("sample_id", pa.string()),
-        ("dataset", pa.string()),
-        ("scene", pa.string()),
-        ("sequence", pa.string()),
-        ("frame", pa.int32()),
-        ("split", pa.string()),
-        ("image", pa.binary()),
-        ("image_width", pa.int32()),
-        ("image_height", pa.int32()),
-        ("depth", pa.binary()),
-        ("depth_scale", pa.float32()),
-        ("intrinsics", pa.list_(pa.float64(), 9)),
+        *_IDS,
         ("points", pa.list_(pa.list_(pa.float32(), 3))),
         ("colors", pa.list_(pa.list_(pa.uint8(), 3))),
-        ("T_cam_from_cloud", pa.list_(pa.float64(), 16)),
-        ("overlap", pa.float32()),
-        ("seg2d", pa.binary()),
+        *_GT,
         ("seg3d", pa.list_(pa.int32())),
         ("edges", pa.list_(EDGE_TYPE)),
         ("source", pa.string()),
     ]
 )
 
-# Columns that hold already-encoded media: written without Parquet compression.
+# format_version 2: the sample table names its cloud; the cloud table holds one row per point.
+SAMPLE_SCHEMA = pa.schema([*_IDS, ("cloud_id", pa.string()), *_GT, ("edges", pa.list_(EDGE_TYPE)), ("source", pa.string())])
+CLOUD_SCHEMA = pa.schema(
+    [
+        ("cloud_id", pa.string()),
+        ("x", pa.float32()),
+        ("y", pa.float32()),
+        ("z", pa.float32()),
+        ("r", pa.uint8()),
+        ("g", pa.uint8()),
+        ("b", pa.uint8()),
+        ("seg3d", pa.int32()),
+    ]
+)
+SCHEMAS = {1: SAMPLE_SCHEMA_V1, 2: SAMPLE_SCHEMA}
+
 MEDIA_COLUMNS = ("image", "depth", "seg2d")
 SPLITS = ("train", "val", "test")
+PART_GLOB, CLOUD_GLOB = "part-*.parquet", "clouds-*.parquet"
+
+# How an image / depth / label map is stored in its binary column, and the column's Parquet compression.
+#   png: 8-bit RGB or 16-bit grey PNG (the only encoding of format_version 1);
+#   source: the raw dataset file's own bytes (PNG or JPEG) when the stored array is exactly that file
+#     decoded, else PNG;
+#   raw, raw-lz4, raw-zstd: the pixels as is (C order, HxWx3 uint8 RGB or HxW little-endian uint16),
+#     with no, LZ4 or zstd level-1 page compression.
+MEDIA_ENCODINGS = {"png": "NONE", "source": "NONE", "raw": "NONE", "raw-lz4": "LZ4", "raw-zstd": "ZSTD"}
+ENCODED_MEDIA = ("png", "source")  # decoded by an image codec; the others are raw pixels
+
+
+@dataclass(frozen=True)
+class MediaEncoding:
+    """The encodings of a sample table's media: `image` for the colour image, `depth` for the depth map
+    and the seg2d label map (both 16-bit single-channel). Defaults measured on real images (docs/format.md)."""
+
+    image: str = "raw-lz4"
+    depth: str = "raw-zstd"
+
+    def __post_init__(self) -> None:
+        check_choice("image encoding", self.image, tuple(MEDIA_ENCODINGS))
+        check_choice("depth encoding", self.depth, tuple(MEDIA_ENCODINGS))
+
+    def of(self, column: str) -> str:
+        """The encoding of a media column (`image`, `depth` or `seg2d`)."""
+        return self.image if column == "image" else self.depth
+
+    def as_dict(self) -> dict[str, str]:
+        return {column: self.of(column) for column in MEDIA_COLUMNS}
+
+
+PNG_MEDIA = MediaEncoding("png", "png")  # what format_version 1 holds
 
 
 def sample_id(dataset: str, scene: str, sequence: str, frame: int) -> str:
@@ -62,10 +125,19 @@ def sample_id(dataset: str, scene: str, sequence: str, frame: int) -> str:
 
 
 @functools.cache
-def column_compression() -> dict[str, str]:
-    """Per-leaf-column Parquet compression: media stored as is, everything else zstd."""
+def leaf_paths(schema: pa.Schema) -> tuple[str, ...]:
+    """The Parquet leaf column paths of an Arrow schema (e.g. `intrinsics.list.element`)."""
     buffer = io.BytesIO()
-    pq.write_table(SAMPLE_SCHEMA.empty_table(), buffer)
+    pq.write_table(schema.empty_table(), buffer)
     leaves = pq.ParquetFile(io.BytesIO(buffer.getvalue())).schema
-    paths = [leaves.column(k).path for k in range(len(leaves))]
-    return {path: ("NONE" if path.split(".")[0] in MEDIA_COLUMNS else "ZSTD") for path in paths}
+    return tuple(leaves.column(k).path for k in range(len(leaves)))
+
+
+def sample_compression(media: MediaEncoding) -> dict[str, str]:
+    """Per-leaf Parquet compression of a sample table: media by their encoding, the rest zstd (Arrow's
+    zstd level is 1)."""
+    codecs = {}
+    for path in leaf_paths(SAMPLE_SCHEMA):
+        top = path.split(".")[0]
+        codecs[path] = MEDIA_ENCODINGS[media.of(top)] if top in MEDIA_COLUMNS else "ZSTD"
+    return codecs

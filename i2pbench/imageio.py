@@ -1,4 +1,5 @@
-"""PNG encoding and decoding of images, depth maps and label maps (OpenCV underneath)."""
+"""Encoding and decoding of images, depth maps and label maps: PNG/JPEG through OpenCV, and the media
+encodings of the sample format (`i2pbench.format.MEDIA_ENCODINGS`)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ from collections.abc import Callable
 
 import cv2
 import numpy as np
+
+from .format import ENCODED_MEDIA
 
 
 class ImageDecodeError(ValueError):
@@ -36,6 +39,29 @@ def decode_gray16(data: bytes) -> np.ndarray:
     if image is None or image.ndim != 2:
         raise ImageDecodeError("not a decodable single-channel image")
     return image.astype(np.uint16, copy=False)
+
+
+def encode_media(array: np.ndarray, encoding: str, source: bytes | None = None) -> bytes:
+    """Bytes of an image (HxWx3 uint8) or 16-bit map (HxW uint16) in a media encoding: `source` gives
+    the raw file's bytes when passed (the caller vouches that they decode to `array`) and PNG otherwise,
+    `png` PNG, and the raw encodings the C-order pixels (uint16 little-endian; Parquet compresses them)."""
+    if encoding == "source" and source is not None:
+        return source
+    if encoding in ENCODED_MEDIA:
+        return encode_png(array)
+    return np.ascontiguousarray(array, array.dtype.newbyteorder("<")).tobytes()
+
+
+def decode_media(data, encoding: str, shape: tuple[int, ...], dtype) -> np.ndarray:
+    """The array stored by `encode_media` (`data`: bytes or a buffer); `shape` and `dtype` are what the
+    sample's columns say it is, which raw pixels must match in size. Raises ImageDecodeError."""
+    if encoding in ENCODED_MEDIA:
+        return decode_rgb(data) if len(shape) == 3 else decode_gray16(data)
+    dtype = np.dtype(dtype).newbyteorder("<")
+    expected = int(np.prod(shape)) * dtype.itemsize
+    if len(data) != expected:
+        raise ImageDecodeError(f"raw pixels are {len(data)} bytes, {'x'.join(map(str, shape))} {dtype.name} needs {expected}")
+    return np.frombuffer(data, dtype).reshape(shape).astype(dtype.newbyteorder("="))
 
 
 def _read_file(path, decode: Callable[[bytes], np.ndarray]) -> np.ndarray:

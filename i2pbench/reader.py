@@ -1,23 +1,33 @@
-"""Reading I2P datasets: discover parts under a data root, filter, decode rows into `Sample`s."""
+"""Reading I2P datasets of format_version 1 and 2: discover parts under a data root, filter, decode rows
+into `Sample`s (joining each format_version 2 sample with its cloud).
+
+Open Parquet files and decoded clouds are cached per reader and per process; a `SampleReader` pickles
+without them (e.g. into DataLoader workers), which open the files again on first use.
+"""
 
 from __future__ import annotations
 
-import functools
 import json
 import os
+from collections import OrderedDict
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from . import imageio
 from .arrow_codec import split_fixed, split_list, split_struct_list
-from .format import FORMAT_VERSION, METADATA_KEY, SAMPLE_SCHEMA
+from .format import CLOUD_GLOB, CLOUD_SCHEMA, ENCODED_MEDIA, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, PNG_MEDIA, READABLE_VERSIONS, SCHEMAS
 from .sample import EDGE_DTYPE, Sample
+
+Cloud = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # points Nx3 float32, colours Nx3 uint8, seg3d
+CLOUD_CACHE = 4  # decoded clouds kept per reader (consecutive samples of a fragment share one)
+GROUPS_PER_READ = 8  # format_version 2 row groups (samples) read at once when iterating
 
 
 class FormatError(ValueError):
@@ -30,26 +40,32 @@ def _as_set(value: str | Iterable[str] | None) -> set[str] | None:
     return {value} if isinstance(value, str) else set(value)
 
 
-def part_metadata(path: Path) -> dict[str, Any]:
-    """The `i2pbench` schema metadata of a part; raises FormatError when absent or of another version."""
-    try:
-        schema = pq.read_schema(path)
-    except (OSError, pa.ArrowException) as exc:
-        raise FormatError(f"{path}: not a readable Parquet file ({exc})") from None
+def _metadata(path: Path, schema: pa.Schema) -> dict[str, Any]:
     raw = (schema.metadata or {}).get(METADATA_KEY)
     if raw is None:
         raise FormatError(f"{path}: no '{METADATA_KEY.decode()}' schema metadata")
     meta = json.loads(raw)
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise FormatError(f"{path}: format_version {meta.get('format_version')}, this reader reads {FORMAT_VERSION}")
-    missing = [f.name for f in SAMPLE_SCHEMA if f.name not in schema.names]
+    if meta.get("format_version") not in READABLE_VERSIONS:
+        raise FormatError(f"{path}: format_version {meta.get('format_version')}, this reader reads {' and '.join(map(str, READABLE_VERSIONS))}")
+    return meta
+
+
+def part_metadata(path: Path) -> dict[str, Any]:
+    """The `i2pbench` schema metadata of a sample part; raises FormatError when absent, of an unknown
+    version or missing a column of its version."""
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise FormatError(f"{path}: not a readable Parquet file ({exc})") from None
+    meta = _metadata(path, schema)
+    missing = [f.name for f in SCHEMAS[meta["format_version"]] if f.name not in schema.names]
     if missing:
         raise FormatError(f"{path}: missing columns {missing}")
     return meta
 
 
 def find_parts(root: str | os.PathLike, datasets=None, scenes=None) -> list[Path]:
-    """Part files under a data root (`<dataset>/<scene>/part-*.parquet`), filtered by dataset and scene."""
+    """Sample part files under a data root (`<dataset>/<scene>/part-*.parquet`), filtered by dataset and scene."""
     root = Path(root)
     if root.is_file():
         return [root]
@@ -57,7 +73,7 @@ def find_parts(root: str | os.PathLike, datasets=None, scenes=None) -> list[Path
         raise FileNotFoundError(f"{root}: no such data root")
     datasets, scenes = _as_set(datasets), _as_set(scenes)
     parts = []
-    for path in sorted(root.glob("*/*/part-*.parquet")):
+    for path in sorted(root.glob(f"*/*/{PART_GLOB}")):
         dataset, scene = path.parts[-3], path.parts[-2]
         if datasets is not None and dataset not in datasets:
             continue
@@ -67,44 +83,139 @@ def find_parts(root: str | os.PathLike, datasets=None, scenes=None) -> list[Path
     return parts
 
 
-@functools.cache
+def cloud_groups(handle: pq.ParquetFile, path: Path | str = "<cloud table>") -> dict[str, list[int]]:
+    """cloud_id -> its row groups in a cloud table, from the row groups' statistics (a group without
+    them has its first id read)."""
+    column = handle.schema_arrow.get_field_index("cloud_id")
+    out: dict[str, list[int]] = {}
+    for g in range(handle.num_row_groups):
+        stats = handle.metadata.row_group(g).column(column).statistics
+        if stats is not None and stats.has_min_max and stats.min == stats.max:
+            cloud_id = stats.min
+        else:
+            ids = handle.read_row_group(g, columns=["cloud_id"])["cloud_id"].unique().to_pylist()
+            if len(ids) != 1:
+                raise FormatError(f"{path}: row group {g} holds {len(ids)} clouds, not one")
+            cloud_id = ids[0]
+        out.setdefault(cloud_id.decode() if isinstance(cloud_id, bytes) else cloud_id, []).append(g)
+    return out
+
+
+class CloudIndex:
+    """The clouds of one scene folder: where each cloud_id lives, and its decoded arrays (LRU cached)."""
+
+    def __init__(self, scene_dir: Path):
+        self.files: dict[Path, pq.ParquetFile] = {}
+        self.where: dict[str, tuple[Path, list[int]]] = {}
+        for path in sorted(scene_dir.glob(CLOUD_GLOB)):
+            try:
+                handle = pq.ParquetFile(path)
+                _metadata(path, handle.schema_arrow)
+            except (OSError, pa.ArrowException) as exc:
+                raise FormatError(f"{path}: not a readable Parquet file ({exc})") from None
+            wrong = [f.name for f in CLOUD_SCHEMA if f.name not in handle.schema_arrow.names or not handle.schema_arrow.field(f.name).type.equals(f.type)]
+            if wrong:
+                raise FormatError(f"{path}: cloud table columns {wrong} are missing or of another type")
+            self.files[path] = handle
+            for cloud_id, groups in cloud_groups(handle, path).items():
+                self.where.setdefault(cloud_id, (path, groups))
+        self._cache: OrderedDict[str, Cloud] = OrderedDict()
+
+    def get(self, cloud_id: str, where: str) -> Cloud:
+        """The points, colours and seg3d of a cloud (read-only arrays, shared by the samples using it)."""
+        if cloud_id in self._cache:
+            self._cache.move_to_end(cloud_id)
+            return self._cache[cloud_id]
+        if cloud_id not in self.where:
+            raise FormatError(f"{where}: cloud {cloud_id} is in no cloud table of the scene")
+        path, groups = self.where[cloud_id]
+        try:
+            table = self.files[path].read_row_groups(groups)
+        except (OSError, pa.ArrowException) as exc:
+            raise FormatError(f"{path}: cloud {cloud_id} is unreadable ({exc})") from None
+        try:
+            cloud = _cloud_arrays(table)
+        except FormatError as exc:
+            raise FormatError(f"{path}: cloud {cloud_id}: {exc}") from None
+        self._cache[cloud_id] = cloud
+        if len(self._cache) > CLOUD_CACHE:
+            self._cache.popitem(last=False)
+        return cloud
+
+
+def _cloud_arrays(table: pa.Table) -> Cloud:
+    n = table.num_rows
+    points, colors = np.empty((n, 3), np.float32), np.empty((n, 3), np.uint8)
+    for k, name in enumerate("xyz"):
+        points[:, k] = table[name].to_numpy()
+    for k, name in enumerate("rgb"):
+        colors[:, k] = table[name].to_numpy()
+    seg = table["seg3d"]
+    if 0 < seg.null_count < n:
+        raise FormatError(f"{seg.null_count} of {n} seg3d ids are null (all or none may be)")
+    seg3d = None if seg.null_count == n else seg.to_numpy()
+    for array in (points, colors, seg3d):
+        if array is not None:
+            array.flags.writeable = False
+    return points, colors, seg3d
+
+
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+
+
 def _decode_pool() -> ThreadPoolExecutor:
-    """Threads for PNG decoding (OpenCV releases the GIL, so samples decode in parallel)."""
-    return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="i2pbench-decode")
+    """Threads for PNG/JPEG decoding (OpenCV releases the GIL); one pool per process (a forked child
+    must not reuse its parent's, whose threads it does not have)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="i2pbench-decode"))
+    return _POOL[1]
 
 
-def _decode_media(image: bytes, depth: bytes | None, seg2d: bytes | None):
-    """Decoded (image, depth, seg2d) of one row, or the ImageDecodeError that stopped it."""
+def _decode_row_media(args) -> list[np.ndarray | None] | imageio.ImageDecodeError:
+    """The decoded (image, depth, seg2d) of one row, or the ImageDecodeError that stopped it."""
+    values, encodings, h, w = args
+    shapes = {"image": ((h, w, 3), np.uint8), "depth": ((h, w), np.uint16), "seg2d": ((h, w), np.uint16)}
     try:
-        return (
-            imageio.decode_rgb(image),
-            None if depth is None else imageio.decode_gray16(depth),
-            None if seg2d is None else imageio.decode_gray16(seg2d),
-        )
+        return [None if v is None else imageio.decode_media(v, encodings[c], *shapes[c]) for c, v in zip(MEDIA_COLUMNS, values)]
     except imageio.ImageDecodeError as exc:
         return exc
 
 
-def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>") -> list[Sample]:
-    """Decode Arrow rows with SAMPLE_SCHEMA into samples, checking array lengths."""
+def _media(col: dict[str, pa.ChunkedArray], media: dict[str, str], heights: list, widths: list) -> list:
+    """The decoded media of every row: in threads when any column needs an image codec."""
+    arrays = [col[c].combine_chunks() for c in MEDIA_COLUMNS]
+    jobs = [([a[k].as_buffer() if a[k].is_valid else None for a in arrays], media, heights[k], widths[k]) for k in range(len(heights))]
+    if any(media[c] in ENCODED_MEDIA for c in MEDIA_COLUMNS) and len(jobs) > 1:
+        return list(_decode_pool().map(_decode_row_media, jobs))
+    return [_decode_row_media(job) for job in jobs]
+
+
+def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>", media: dict[str, str] | None = None, clouds: CloudIndex | None = None) -> list[Sample]:
+    """Decode sample rows of either format version into samples, checking array lengths. `media` is the
+    part's media encodings (format_version 1: PNG) and `clouds` the scene's clouds (format_version 2)."""
     col = {name: batch.column(name) for name in batch.schema.names}
     ids = col["sample_id"].to_pylist()
-    n = len(ids)
+    v2 = "cloud_id" in col
+    if v2 and clouds is None:
+        raise FormatError(f"{path}: format_version 2 rows need their scene's cloud tables")
+    media = media or PNG_MEDIA.as_dict()
     K = split_fixed(col["intrinsics"], (3, 3))
     T = split_fixed(col["T_cam_from_cloud"], (4, 4))
-    points = split_list(col["points"], (3,))
-    colors = split_list(col["colors"], (3,))
-    seg3d = split_list(col["seg3d"])
+    if v2:
+        cloud_ids = col["cloud_id"].to_pylist()
+    else:
+        points, colors, seg3d = split_list(col["points"], (3,)), split_list(col["colors"], (3,)), split_list(col["seg3d"])
     edges = split_struct_list(col["edges"], EDGE_DTYPE)
-    plain = {name: col[name].to_pylist() for name in ("dataset", "scene", "sequence", "frame", "split", "image_width", "image_height", "depth_scale", "overlap", "source")}
-    media = list(_decode_pool().map(_decode_media, col["image"].to_pylist(), col["depth"].to_pylist(), col["seg2d"].to_pylist()))
+    names = ("dataset", "scene", "sequence", "frame", "split", "image_width", "image_height", "depth_scale", "overlap", "source")
+    plain = {name: col[name].to_pylist() for name in names}
+    decoded = _media(col, media, plain["image_height"], plain["image_width"])
     samples = []
-    for k in range(n):
-        sid = ids[k]
+    for k, sid in enumerate(ids):
         where = f"{path}: sample {sid}"
-        if isinstance(media[k], imageio.ImageDecodeError):
-            raise FormatError(f"{where}: {media[k]}")
-        image, depth, seg2d = media[k]
+        if isinstance(decoded[k], imageio.ImageDecodeError):
+            raise FormatError(f"{where}: {decoded[k]}")
+        image, depth, seg2d = decoded[k]
         try:
             source = json.loads(plain["source"][k]) if plain["source"][k] else {}
         except json.JSONDecodeError as exc:
@@ -115,12 +226,18 @@ def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>"
         for name, array in (("depth", depth), ("seg2d", seg2d)):
             if array is not None and array.shape != (h, w):
                 raise FormatError(f"{where}: {name} is {array.shape[1]}x{array.shape[0]}, image is {w}x{h}")
-        if points[k] is None or colors[k] is None:
+        if v2:
+            if cloud_ids[k] is None:
+                raise FormatError(f"{where}: cloud_id is null")
+            cloud = clouds.get(cloud_ids[k], where)
+        else:
+            cloud = (points[k], colors[k], seg3d[k])
+        if cloud[0] is None or cloud[1] is None:
             raise FormatError(f"{where}: points or colors are null")
-        if len(colors[k]) != len(points[k]):
-            raise FormatError(f"{where}: {len(colors[k])} colours for {len(points[k])} points")
-        if seg3d[k] is not None and len(seg3d[k]) != len(points[k]):
-            raise FormatError(f"{where}: {len(seg3d[k])} seg3d ids for {len(points[k])} points")
+        if len(cloud[1]) != len(cloud[0]):
+            raise FormatError(f"{where}: {len(cloud[1])} colours for {len(cloud[0])} points")
+        if cloud[2] is not None and len(cloud[2]) != len(cloud[0]):
+            raise FormatError(f"{where}: {len(cloud[2])} seg3d ids for {len(cloud[0])} points")
         samples.append(
             Sample(
                 dataset=plain["dataset"][k],
@@ -130,14 +247,14 @@ def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>"
                 split=plain["split"][k],
                 image=image,
                 intrinsics=K[k],
-                points=points[k],
-                colors=colors[k],
+                points=cloud[0],
+                colors=cloud[1],
                 T_cam_from_cloud=T[k],
                 depth=depth,
                 depth_scale=plain["depth_scale"][k],
                 overlap=plain["overlap"][k],
                 seg2d=seg2d,
-                seg3d=seg3d[k],
+                seg3d=cloud[2],
                 edges=edges[k],
                 source=source,
             )
@@ -147,8 +264,42 @@ def decode_batch(batch: pa.RecordBatch | pa.Table, path: Path | str = "<memory>"
     return samples
 
 
+class PartReader:
+    """One sample part, open: its metadata, row groups and (format_version 2) its scene's clouds."""
+
+    def __init__(self, path: Path, clouds: CloudIndex | None = None):
+        self.path = path
+        self.meta = part_metadata(path)
+        self.version = self.meta["format_version"]
+        try:
+            self.handle = pq.ParquetFile(path)
+        except (OSError, pa.ArrowException) as exc:
+            raise FormatError(f"{path}: not a readable Parquet file ({exc})") from None
+        self.media = self.meta.get("media", PNG_MEDIA.as_dict())
+        self.clouds = clouds if self.version >= 2 else None
+
+    @property
+    def num_row_groups(self) -> int:
+        return self.handle.num_row_groups
+
+    def group_of_rows(self) -> np.ndarray:
+        """The row group of every row, in row order."""
+        sizes = [self.handle.metadata.row_group(g).num_rows for g in range(self.num_row_groups)]
+        return np.repeat(np.arange(len(sizes)), sizes)
+
+    def read_groups(self, groups: Sequence[int], columns: list[str] | None = None) -> pa.Table:
+        try:
+            return self.handle.read_row_groups(list(groups), columns=columns)
+        except (OSError, pa.ArrowException) as exc:
+            raise FormatError(f"{self.path}: row groups {list(groups)} are unreadable ({exc})") from None
+
+    def decode(self, table: pa.Table) -> list[Sample]:
+        return decode_batch(table, self.path, self.media, self.clouds)
+
+
 class SampleReader:
-    """Samples of a data root, filtered by dataset, scene, split and sample id; iterates part by part."""
+    """Samples of a data root, filtered by dataset, scene, split and sample id; iterates part by part
+    and reads single samples (`read`, `get`) without decoding their neighbours in format_version 2."""
 
     def __init__(self, root: str | os.PathLike, datasets=None, scenes=None, splits=None, sample_ids=None):
         self.root = Path(root)
@@ -157,6 +308,22 @@ class SampleReader:
         self.sample_ids = _as_set(sample_ids)
         for part in self.parts:
             part_metadata(part)
+        self._open: dict[Path, PartReader] = {}
+        self._clouds: dict[Path, CloudIndex] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_open"], state["_clouds"] = {}, {}  # file handles and caches stay in their process
+        return state
+
+    def part(self, path: Path) -> PartReader:
+        """The open part (opened on first use in this process)."""
+        path = Path(path)
+        if path not in self._open:
+            if path.parent not in self._clouds:
+                self._clouds[path.parent] = CloudIndex(path.parent)
+            self._open[path] = PartReader(path, self._clouds[path.parent])
+        return self._open[path]
 
     def _filter(self, table: pa.Table) -> pa.Table:
         mask = None
@@ -167,51 +334,50 @@ class SampleReader:
             mask = ids if mask is None else pc.and_(mask, ids)
         return table if mask is None else table.filter(mask)
 
+    def _selected(self, part: Path) -> list[tuple[int, str]]:
+        """(row group, sample_id) of the selected samples of a part, from its id columns only."""
+        reader = self.part(part)
+        table = reader.read_groups(range(reader.num_row_groups), ["sample_id", "split"])
+        table = table.append_column("group", pa.array(reader.group_of_rows()))
+        table = self._filter(table)
+        return list(zip(table["group"].to_pylist(), table["sample_id"].to_pylist()))
+
     def index(self) -> list[tuple[Path, int, str]]:
         """(part, row group, sample_id) for every selected sample, reading only the id columns."""
-        out = []
-        for part in self.parts:
-            handle = pq.ParquetFile(part)
-            for g in range(handle.num_row_groups):
-                table = self._filter(handle.read_row_group(g, columns=["sample_id", "split"]))
-                out.extend((part, g, sid) for sid in table["sample_id"].to_pylist())
-        return out
+        return [(part, g, sid) for part in self.parts for g, sid in self._selected(part)]
 
     def __len__(self) -> int:
         return len(self.index())
 
-    def _read_group(self, part: Path, group: int) -> pa.Table:
-        try:
-            return self._filter(pq.ParquetFile(part).read_row_group(group))
-        except (OSError, pa.ArrowException) as exc:
-            raise FormatError(f"{part}: row group {group} is unreadable ({exc})") from None
-
-    def _groups(self) -> Iterator[tuple[Path, int]]:
+    def _chunks(self) -> Iterator[tuple[Path, list[int]]]:
+        """Runs of selected row groups of each part, read together."""
         for part in self.parts:
-            try:
-                groups = pq.ParquetFile(part).num_row_groups
-            except (OSError, pa.ArrowException) as exc:
-                raise FormatError(f"{part}: not a readable Parquet file ({exc})") from None
-            yield from ((part, g) for g in range(groups))
+            groups = sorted({g for g, _ in self._selected(part)})
+            step = GROUPS_PER_READ if self.part(part).version >= 2 else 1
+            yield from ((part, groups[k : k + step]) for k in range(0, len(groups), step))
+
+    def _read_chunk(self, part: Path, groups: list[int]) -> pa.Table:
+        return self._filter(self.part(part).read_groups(groups))
 
     def __iter__(self) -> Iterator[Sample]:
-        """Samples in storage order; the next row group is read in the background while one decodes."""
-        groups = list(self._groups())
+        """Samples in storage order; the next row groups are read in the background while some decode."""
+        chunks = list(self._chunks())
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="i2pbench-prefetch") as prefetch:
-            pending = prefetch.submit(self._read_group, *groups[0]) if groups else None
-            for k, (part, _) in enumerate(groups):
+            pending = prefetch.submit(self._read_chunk, *chunks[0]) if chunks else None
+            for k, (part, _) in enumerate(chunks):
                 table = pending.result()
-                pending = prefetch.submit(self._read_group, *groups[k + 1]) if k + 1 < len(groups) else None
+                pending = prefetch.submit(self._read_chunk, *chunks[k + 1]) if k + 1 < len(chunks) else None
                 if table.num_rows:
-                    yield from decode_batch(table, part)
+                    yield from self.part(part).decode(table)
 
     def read(self, part: Path, row_group: int, sample_id: str) -> Sample:
-        """One sample from a known part and row group."""
-        table = pq.ParquetFile(part).read_row_group(row_group)
+        """One sample from a known part and row group (in format_version 2 the group holds only it)."""
+        reader = self.part(part)
+        table = reader.read_groups([row_group])
         table = table.filter(pc.equal(table["sample_id"], sample_id))
         if table.num_rows != 1:
             raise FormatError(f"{part}: sample {sample_id} not found in row group {row_group}")
-        return decode_batch(table, part)[0]
+        return reader.decode(table)[0]
 
     def get(self, sample_id: str) -> Sample:
         """One sample by id; raises KeyError naming it when absent."""

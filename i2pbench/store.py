@@ -1,9 +1,12 @@
-"""Writing datasets of I2P samples: atomic Parquet parts per scene and a manifest per dataset.
+"""Writing datasets of I2P samples (format_version 2): per scene, atomic sample and cloud tables, and a
+manifest per dataset.
 
-Layout: `DATA/<dataset>/<scene>/part-NNNNN.parquet` and `DATA/<dataset>/manifest.json`.
-A scene is written to temporary files and renamed into place only when complete, so an
-interrupted run leaves no partial part; a scene listed in the manifest with the same
-parameters is skipped on a rerun unless `overwrite` is set.
+Layout: `DATA/<dataset>/<scene>/part-NNNNN.parquet` (samples, one row group each),
+`DATA/<dataset>/<scene>/clouds-NNNNN.parquet` (clouds, one row per point, one row group per cloud) and
+`DATA/<dataset>/manifest.json`. A scene is written to temporary files and renamed into place only when
+complete, so an interrupted run leaves no partial file; a scene listed in the manifest with the same
+parameters is skipped on a rerun unless `overwrite` is set. `rewrite_scene` replaces the samples of
+existing parts (migration, re-segmentation) with the same guarantee per part.
 """
 
 from __future__ import annotations
@@ -12,8 +15,9 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,23 +28,25 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .arrow_codec import fixed_list, nested_list
-from .format import CONVENTIONS, FORMAT_VERSION, METADATA_KEY, SAMPLE_SCHEMA, column_compression
-from .sample import Sample, sample_to_row
+from .format import CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
+from .sample import CloudRow, Sample, samples_to_rows
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
-ROW_GROUP_SIZE = 64
-DICTIONARY_COLUMNS = ("dataset", "scene", "sequence", "split")
-# Byte-stream-split makes the float cloud both smaller and faster to decode than plain encoding.
-FLOAT_LEAVES = ("points.list.element.list.element",)
+SAMPLE_ROW_GROUP = 1  # one sample per row group: reading one sample reads nothing else
+BATCH_ROWS = 16  # samples turned into one Arrow table before they are written
+DICTIONARY_COLUMNS = ("dataset", "scene", "sequence", "split", "cloud_id")
+# Byte-stream-split makes float columns both smaller and faster to decode than plain encoding; colours
+# and segment ids have few distinct values, so dictionary encoding stores them in a byte or less.
+CLOUD_OPTIONS = dict(compression="LZ4", use_dictionary=["cloud_id", "r", "g", "b", "seg3d"], use_byte_stream_split=["x", "y", "z"])
 PART_BYTES = 256 * 1024 * 1024
 
 
-def rows_to_table(rows: Sequence[dict[str, Any]], metadata: dict[str, Any] | None = None) -> pa.Table:
-    """An Arrow table with SAMPLE_SCHEMA from encoded rows (see `sample_to_row`)."""
+def rows_to_table(rows: Sequence[dict[str, Any]], schema: pa.Schema, metadata: dict[str, Any] | None = None) -> pa.Table:
+    """An Arrow table with `schema` from encoded rows (see `sample.sample_to_row`)."""
     columns = []
-    for f in SAMPLE_SCHEMA:
+    for f in schema:
         values = [r[f.name] for r in rows]
         if pa.types.is_fixed_size_list(f.type):
             columns.append(fixed_list(values, f.type))
@@ -48,14 +54,23 @@ def rows_to_table(rows: Sequence[dict[str, Any]], metadata: dict[str, Any] | Non
             columns.append(nested_list(values, f.type))
         else:
             columns.append(pa.array(values, f.type))
-    schema = SAMPLE_SCHEMA
     if metadata is not None:
         schema = schema.with_metadata({METADATA_KEY: json.dumps(metadata, sort_keys=True).encode()})
     return pa.Table.from_arrays(columns, schema=schema)
 
 
-def file_metadata(converter: str, converter_version: str, parameters: dict[str, Any]) -> dict[str, Any]:
-    """The schema metadata stored under the key `i2pbench` in every part."""
+def cloud_table(cloud: CloudRow, metadata: dict[str, Any]) -> pa.Table:
+    """The cloud table rows of one cloud: one per point."""
+    n = len(cloud)
+    seg3d = pa.nulls(n, pa.int32()) if cloud.seg3d is None else pa.array(cloud.seg3d)
+    columns = [pa.repeat(pa.scalar(cloud.cloud_id), n)]
+    columns += [pa.array(cloud.points[:, k]) for k in range(3)] + [pa.array(cloud.colors[:, k]) for k in range(3)] + [seg3d]
+    schema = CLOUD_SCHEMA.with_metadata({METADATA_KEY: json.dumps(metadata, sort_keys=True).encode()})
+    return pa.Table.from_arrays(columns, schema=schema)
+
+
+def file_metadata(converter: str, converter_version: str, parameters: dict[str, Any], media: MediaEncoding) -> dict[str, Any]:
+    """The schema metadata stored under the key `i2pbench` in every sample and cloud table."""
     return {
         "format_version": FORMAT_VERSION,
         "conventions": CONVENTIONS,
@@ -63,6 +78,7 @@ def file_metadata(converter: str, converter_version: str, parameters: dict[str, 
         "converter_version": converter_version,
         "i2pbench_version": __version__,
         "parameters": parameters,
+        "media": media.as_dict(),
     }
 
 
@@ -100,71 +116,114 @@ def parameters_key(parameters: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(parameters, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-class PartWriter:
-    """Streams samples of one scene into temporary Parquet parts; `commit` renames them into place."""
+def scene_files(scene_dir: Path) -> list[Path]:
+    """The sample and cloud tables of a scene folder, sorted."""
+    return sorted([*scene_dir.glob(PART_GLOB), *scene_dir.glob(CLOUD_GLOB)])
 
-    def __init__(self, scene_dir: Path, metadata: dict[str, Any], part_bytes: int = PART_BYTES):
-        self.scene_dir = scene_dir
-        self.metadata = metadata
-        self.part_bytes = part_bytes
-        self._rows: list[dict[str, Any]] = []
+
+def file_hashes(dataset_dir: Path, paths: Sequence[Path]) -> dict[str, str]:
+    """The manifest's `files` entry: SHA-256 by path relative to the dataset folder."""
+    return {str(p.relative_to(dataset_dir)): sha256_file(p) for p in paths}
+
+
+class _TableFiles:
+    """Temporary Parquet files `.<stem>-NNNNN.parquet.tmp` of one table, rolled over at `part_bytes`;
+    `commit` renames them to `<stem>-NNNNN.parquet`."""
+
+    def __init__(self, folder: Path, stem: str, options: dict[str, Any], part_bytes: int, first_index: int = 0):
+        self.folder, self.stem, self.options, self.part_bytes = folder, stem, options, part_bytes
+        self.first_index = first_index
         self._writer: pq.ParquetWriter | None = None
         self._written = 0
-        self._temp_parts: list[Path] = []
-        self.count = 0
+        self.temp: list[Path] = []
 
-    def add(self, sample: Sample) -> None:
-        self.add_row(sample_to_row(sample))
-
-    def add_row(self, row: dict[str, Any]) -> None:
-        """Queue one sample already encoded by `sample_to_row` (e.g. in a worker process)."""
-        self._rows.append(row)
-        self.count += 1
-        if len(self._rows) >= ROW_GROUP_SIZE:
-            self._flush()
-
-    def _flush(self) -> None:
-        if not self._rows:
-            return
-        table = rows_to_table(self._rows, self.metadata)
-        self._rows = []
+    def write(self, table: pa.Table, row_group_size: int) -> None:
         if self._writer is None:
-            path = self.scene_dir / f".part-{len(self._temp_parts):05d}.parquet.tmp"
-            self._temp_parts.append(path)
-            self._writer = pq.ParquetWriter(
-                path,
-                table.schema,
-                compression=column_compression(),
-                use_dictionary=list(DICTIONARY_COLUMNS),
-                use_byte_stream_split=list(FLOAT_LEAVES),
-            )
+            path = self.folder / f".{self.stem}-{self.first_index + len(self.temp):05d}.parquet.tmp"
+            self.temp.append(path)
+            self._writer = pq.ParquetWriter(path, table.schema, **self.options)
             self._written = 0
-        self._writer.write_table(table, row_group_size=ROW_GROUP_SIZE)
+        self._writer.write_table(table, row_group_size=row_group_size)
         self._written += table.nbytes
         if self._written >= self.part_bytes:
+            self.close()
+
+    def close(self) -> None:
+        if self._writer is not None:
             self._writer.close()
             self._writer = None
 
     def commit(self) -> list[Path]:
-        """Finish writing and rename the parts to `part-NNNNN.parquet`; returns their final paths."""
-        self._flush()
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        self.close()
         final = []
-        for k, tmp in enumerate(self._temp_parts):
-            path = self.scene_dir / f"part-{k:05d}.parquet"
+        for tmp in self.temp:
+            path = tmp.with_name(tmp.name[1 : -len(".tmp")])
             os.replace(tmp, path)
             final.append(path)
         return final
 
     def abort(self) -> None:
-        """Drop everything written so far."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
-        for tmp in self._temp_parts:
+        self.close()
+        for tmp in self.temp:
             tmp.unlink(missing_ok=True)
+
+
+class CloudWriter:
+    """Streams the distinct clouds of one scene into temporary cloud tables, each cloud once."""
+
+    def __init__(self, folder: Path, metadata: dict[str, Any], part_bytes: int = PART_BYTES, first_index: int = 0):
+        self.metadata = {**metadata, "table": "clouds"}
+        self.files = _TableFiles(folder, "clouds", CLOUD_OPTIONS, part_bytes, first_index)
+        self.ids: set[str] = set()
+
+    def add(self, cloud: CloudRow) -> None:
+        """Write a cloud unless one with its id (hence its content) was written already."""
+        if cloud.cloud_id in self.ids:
+            return
+        self.ids.add(cloud.cloud_id)
+        self.files.write(cloud_table(cloud, self.metadata), row_group_size=len(cloud))
+
+
+class PartWriter:
+    """Streams samples of one scene into temporary sample tables and their clouds into `clouds`;
+    `commit` renames the sample tables into place (commit the clouds first)."""
+
+    def __init__(self, scene_dir: Path, metadata: dict[str, Any], clouds: CloudWriter, part_bytes: int = PART_BYTES):
+        self.metadata = {**metadata, "table": "samples"}
+        self.media = MediaEncoding(**{k: metadata["media"][k] for k in ("image", "depth")})
+        codecs = sample_compression(self.media)
+        self.files = _TableFiles(scene_dir, "part", dict(compression=codecs, use_dictionary=list(DICTIONARY_COLUMNS)), part_bytes)
+        self.clouds = clouds
+        self._rows: list[dict[str, Any]] = []
+        self.count = 0
+
+    def add(self, sample: Sample) -> None:
+        self.add_rows(samples_to_rows([sample], self.media))
+
+    def add_rows(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Queue samples already encoded by `sample.samples_to_rows` (e.g. in a worker process) with this
+        writer's media encoding."""
+        for row in rows:
+            self.clouds.add(row["cloud"])
+            self._rows.append(row)
+            self.count += 1
+        if len(self._rows) >= BATCH_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._rows:
+            self.files.write(rows_to_table(self._rows, SAMPLE_SCHEMA, self.metadata), row_group_size=SAMPLE_ROW_GROUP)
+            self._rows = []
+
+    def commit(self) -> list[Path]:
+        """Finish writing and rename the parts to `part-NNNNN.parquet`; returns their final paths."""
+        self._flush()
+        return self.files.commit()
+
+    def abort(self) -> None:
+        """Drop everything written so far."""
+        self._rows = []
+        self.files.abort()
 
 
 @dataclass
@@ -177,13 +236,12 @@ class SceneWriter:
 
     def add(self, sample: Sample) -> None:
         """Write one sample."""
-        self.parts.add(sample)
-        self.splits[sample.split] += 1
+        self.add_rows(samples_to_rows([sample], self.parts.media))
 
-    def add_row(self, row: dict[str, Any]) -> None:
-        """Write one sample already encoded by `sample_to_row`, so that encoding can run in workers."""
-        self.parts.add_row(row)
-        self.splits[row["split"]] += 1
+    def add_rows(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Write samples already encoded by `samples_to_rows`, so that encoding can run in workers."""
+        self.parts.add_rows(rows)
+        self.splits.update(row["split"] for row in rows)
 
     def skip(self, frame: Any, path: str | os.PathLike | None, reason: str, detail: str = "") -> None:
         """Record a frame that was left out: `reason` is a short code (e.g. `missing_pose`), `detail` the message."""
@@ -207,6 +265,7 @@ class DatasetWriter:
         converter_version: str,
         parameters: dict[str, Any],
         overwrite: bool = False,
+        media: MediaEncoding | None = None,
     ):
         self.dataset_dir = Path(root) / dataset
         self.dataset_dir.mkdir(parents=True, exist_ok=True)
@@ -214,14 +273,14 @@ class DatasetWriter:
         self.parameters = parameters
         self.overwrite = overwrite
         self.key = parameters_key(parameters)
-        self.metadata = file_metadata(converter, converter_version, parameters)
+        self.metadata = file_metadata(converter, converter_version, parameters, media or MediaEncoding())
         self.manifest = read_manifest(self.dataset_dir) or {
-            "format_version": FORMAT_VERSION,
             "dataset": dataset,
             "converter": converter,
             "converter_version": converter_version,
             "scenes": {},
         }
+        self.manifest["format_version"] = FORMAT_VERSION
         self.manifest["parameters"] = parameters
 
     def is_done(self, scene: str) -> bool:
@@ -236,22 +295,104 @@ class DatasetWriter:
         """Write one scene atomically: on any exception nothing of it is kept."""
         scene_dir = self.dataset_dir / scene
         scene_dir.mkdir(parents=True, exist_ok=True)
-        writer = SceneWriter(PartWriter(scene_dir, self.metadata))
+        clouds = CloudWriter(scene_dir, self.metadata)
+        writer = SceneWriter(PartWriter(scene_dir, self.metadata, clouds))
         try:
             yield writer
         except BaseException:
             writer.parts.abort()
+            clouds.files.abort()
             raise
-        for old in scene_dir.glob("part-*.parquet"):
-            old.unlink()
-        paths = writer.parts.commit()
+        old = set(scene_files(scene_dir))
+        paths = clouds.files.commit() + writer.parts.commit()
+        for stale in old - set(paths):
+            stale.unlink()
         reasons = Counter(s["reason"] for s in writer.skipped)
         self.manifest["scenes"][scene] = {
+            "format_version": FORMAT_VERSION,
             "parameters_key": self.key,
             "samples": dict(writer.splits),
             "n_samples": writer.count,
+            "n_clouds": len(clouds.ids),
             "skipped": dict(reasons),
             "skipped_frames": writer.skipped,
-            "files": {str(p.relative_to(self.dataset_dir)): sha256_file(p) for p in paths},
+            "files": file_hashes(self.dataset_dir, paths),
         }
         write_json_atomic(self.dataset_dir / MANIFEST, self.manifest)
+
+
+def record_rewrite(dataset_dir: Path, scene: str, files: Sequence[Path], extra: dict[str, Any]) -> bool:
+    """After `rewrite_scene`: the scene's manifest entry lists its files with fresh hashes, is marked
+    format_version 2 and gets `extra`; the dataset's format_version is its oldest scene's. Returns False
+    (and writes nothing) when the dataset has no manifest entry for the scene."""
+    manifest = read_manifest(dataset_dir)
+    entry = (manifest or {}).get("scenes", {}).get(scene)
+    if entry is None:
+        return False
+    entry.update(extra, format_version=FORMAT_VERSION, files=file_hashes(dataset_dir, files))
+    old = manifest.get("format_version", 1)
+    manifest["format_version"] = min(e.get("format_version", old) for e in manifest["scenes"].values())
+    write_json_atomic(dataset_dir / MANIFEST, manifest)
+    return True
+
+
+def next_index(scene_dir: Path, glob: str) -> int:
+    """One past the highest NNNNN of the files matching `glob` (`stem-NNNNN.parquet`) in a folder."""
+    numbers = [int(p.stem.rsplit("-", 1)[1]) for p in scene_dir.glob(glob)]
+    return max(numbers, default=-1) + 1
+
+
+def rewrite_scene(
+    scene_dir: Path,
+    parts: Sequence[Path],
+    produce: Callable[[Path], tuple[list[Sample], dict[str, Any]]],
+) -> list[Path]:
+    """Replace the samples of some parts of a scene by `produce(part)` -> (samples, file metadata of the
+    new part, whose `media` says how to encode them), writing format_version 2. New clouds go to new cloud
+    tables, which are in place before any part is replaced; each part is then replaced by a rename, and
+    cloud tables no part refers to any more are removed. An interruption leaves each part old or new,
+    both readable. Returns the scene's files afterwards."""
+    tmpdir = scene_dir / ".rewrite.tmp"
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    tmpdir.mkdir()
+    clouds: CloudWriter | None = None
+    done: list[tuple[Path, list[Path]]] = []
+    try:
+        for part in parts:
+            samples, metadata = produce(part)
+            metadata = {**metadata, "format_version": FORMAT_VERSION}
+            if clouds is None:
+                clouds = CloudWriter(tmpdir, metadata, first_index=next_index(scene_dir, CLOUD_GLOB))
+            part_tmp = tmpdir / part.stem
+            part_tmp.mkdir()
+            writer = PartWriter(part_tmp, metadata, clouds, part_bytes=1 << 62)
+            for k in range(0, len(samples), BATCH_ROWS):
+                writer.add_rows(samples_to_rows(samples[k : k + BATCH_ROWS], writer.media))
+            done.append((part, writer.commit()))
+        for path in [] if clouds is None else clouds.files.commit():
+            os.replace(path, scene_dir / path.name)
+        for part, written in done:
+            if written:
+                os.replace(written[0], part)
+            else:
+                part.unlink()
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    remove_unreferenced_clouds(scene_dir)
+    return scene_files(scene_dir)
+
+
+def remove_unreferenced_clouds(scene_dir: Path) -> list[Path]:
+    """Delete the cloud tables of a scene whose clouds no sample table refers to; returns them."""
+    from .reader import cloud_groups
+
+    referenced: set[str] = set()
+    for part in scene_dir.glob(PART_GLOB):
+        if "cloud_id" in pq.read_schema(part).names:
+            referenced.update(pq.read_table(part, columns=["cloud_id"])["cloud_id"].unique().to_pylist())
+    removed = []
+    for path in scene_dir.glob(CLOUD_GLOB):
+        if not referenced.intersection(cloud_groups(pq.ParquetFile(path))):
+            path.unlink()
+            removed.append(path)
+    return removed

@@ -1,5 +1,5 @@
-"""Checks a data root against the I2P sample format: schema, lengths, poses, clouds, intrinsics,
-recomputed overlap, and manifest hashes."""
+"""Checks a data root against the I2P sample format (both versions): schema, lengths, poses, clouds,
+intrinsics, recomputed overlap, cloud references, and manifest hashes."""
 
 from __future__ import annotations
 
@@ -10,13 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
-from .format import SAMPLE_SCHEMA, SPLITS
+from .format import SCHEMAS, SPLITS
 from .geometry import is_rigid, overlap_ratio
-from .reader import FormatError, decode_batch, find_parts, part_metadata
+from .reader import CloudIndex, FormatError, PartReader, find_parts
 from .sample import Sample
-from .store import MANIFEST, read_manifest, sha256_file
+from .store import MANIFEST, read_manifest, scene_files, sha256_file
 
 OVERLAP_TOLERANCE = 0.01
 
@@ -90,37 +89,41 @@ def graph_problems(sample: Sample) -> list[str]:
     return problems
 
 
-def check_schema(path: Path, schema: pa.Schema) -> list[str]:
-    """Columns whose type differs from SAMPLE_SCHEMA."""
+def check_schema(path: Path, schema: pa.Schema, version: int) -> list[str]:
+    """Columns whose type differs from the sample schema of their format version."""
     out = []
-    for f in SAMPLE_SCHEMA:
+    for f in SCHEMAS[version]:
         if f.name in schema.names and not schema.field(f.name).type.equals(f.type):
             out.append(f"{path}: column {f.name} is {schema.field(f.name).type}, expected {f.type}")
     return out
 
 
-def validate_part(path: Path, report: ValidationReport, seen_ids: set[str]) -> None:
-    """Check one part file row by row, adding what is wrong to the report."""
+def validate_part(path: Path, report: ValidationReport, seen_ids: set[str], clouds: CloudIndex | None, used: set[str]) -> None:
+    """Check one part file row by row, adding what is wrong to the report; records the clouds it uses."""
     try:
-        part_metadata(path)
-        handle = pq.ParquetFile(path)
+        reader = PartReader(path, clouds)
     except (FormatError, OSError, pa.ArrowException) as exc:
         report.errors.append(str(exc))
         return
-    report.errors.extend(check_schema(path, handle.schema_arrow))
+    if reader.version >= 2 and clouds is None:
+        report.errors.append(f"{path}: format_version 2 part without readable cloud tables")
+        return
+    report.errors.extend(check_schema(path, reader.handle.schema_arrow, reader.version))
     report.parts += 1
-    for group in range(handle.num_row_groups):
+    for group in range(reader.num_row_groups):
         try:
-            table = handle.read_row_group(group)
-        except (OSError, pa.ArrowException) as exc:
-            report.errors.append(f"{path}: row group {group} is unreadable ({exc})")
+            table = reader.read_groups([group])
+        except FormatError as exc:
+            report.errors.append(str(exc))
             continue
+        if "cloud_id" in table.schema.names:
+            used.update(c for c in table["cloud_id"].to_pylist() if c is not None)
         for k in range(table.num_rows):
             row = table.slice(k, 1)
             sid = row["sample_id"][0].as_py()
             report.samples += 1
             try:
-                sample = decode_batch(row, path)[0]
+                sample = reader.decode(row)[0]
             except FormatError as exc:
                 report.errors.append(str(exc))
                 continue
@@ -146,9 +149,9 @@ def validate_manifest(dataset_dir: Path, parts: list[Path], report: ValidationRe
             report.errors.append(f"{path}: listed in {MANIFEST} but missing")
         elif sha256_file(path) != digest:
             report.errors.append(f"{path}: SHA-256 differs from {MANIFEST}")
-    for part in parts:
-        if str(part.relative_to(dataset_dir)) not in listed:
-            report.errors.append(f"{part}: not listed in {dataset_dir / MANIFEST}")
+    for path in sorted({f for part in parts for f in scene_files(part.parent)}):
+        if str(path.relative_to(dataset_dir)) not in listed:
+            report.errors.append(f"{path}: not listed in {dataset_dir / MANIFEST}")
 
 
 def validate_data(root: str | os.PathLike) -> ValidationReport:
@@ -163,8 +166,18 @@ def validate_data(root: str | os.PathLike) -> ValidationReport:
         report.errors.append(f"{root}: no part-*.parquet files found")
         return report
     seen: set[str] = set()
-    for part in parts:
-        validate_part(part, report, seen)
+    for scene_dir in sorted({p.parent for p in parts}):
+        try:
+            clouds = CloudIndex(scene_dir)
+        except FormatError as exc:
+            report.errors.append(str(exc))
+            clouds = None
+        used: set[str] = set()
+        for part in (p for p in parts if p.parent == scene_dir):
+            validate_part(part, report, seen, clouds, used)
+        unused = sorted(set(clouds.where) - used) if clouds is not None else []
+        if unused:
+            report.warnings.append(f"{scene_dir}: {len(unused)} clouds no sample refers to, e.g. {unused[0]}")
     if root.is_dir():
         for dataset_dir in sorted({p.parent.parent for p in parts}):
             validate_manifest(dataset_dir, [p for p in parts if p.parent.parent == dataset_dir], report)

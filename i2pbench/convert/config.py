@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from ..config import ConfigError, check_choice, from_mapping, parse_assignments
+from ..format import MediaEncoding
 
 PAIRINGS = ("fragment", "single")
 
@@ -33,6 +34,9 @@ class PrepareConfig:
     workers: processes converting fragments (1 = in the main process).
     strict: stop at the first bad frame and write nothing for its scene.
     segmenter: name of a segmenter that fills seg2d/seg3d/edges (see `i2pbench.convert.hooks`), or None.
+    image_encoding/depth_encoding: how the image and the depth (and seg2d) maps are stored (see
+      `i2pbench.format.MEDIA_ENCODINGS`; `source` keeps the raw file's bytes where the converter says
+      they are exactly the stored array).
     """
 
     pairing: Literal["fragment", "single"] = "fragment"
@@ -48,9 +52,12 @@ class PrepareConfig:
     workers: int = 1
     strict: bool = False
     segmenter: str | None = None
+    image_encoding: str = MediaEncoding.image
+    depth_encoding: str = MediaEncoding.depth
 
     def __post_init__(self):
         check_choice("pairing", self.pairing, PAIRINGS)
+        MediaEncoding(self.image_encoding, self.depth_encoding)  # ConfigError for an unknown encoding
         for name in ("fragment_frames", "stride", "max_points", "width", "height", "workers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -58,6 +65,11 @@ class PrepareConfig:
             raise ConfigError(f"voxel and max_depth must be positive, got {self.voxel} and {self.max_depth}")
         if not 0 <= self.min_overlap <= 1:
             raise ConfigError(f"min_overlap must lie in [0, 1], got {self.min_overlap}")
+
+    @property
+    def media(self) -> MediaEncoding:
+        """The media encodings of the written sample tables."""
+        return MediaEncoding(self.image_encoding, self.depth_encoding)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> PrepareConfig:

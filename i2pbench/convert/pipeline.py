@@ -22,21 +22,23 @@ from typing import Any
 
 
 from ..geometry import invert, overlap_ratio
-from ..sample import Sample, sample_to_row
+from ..sample import Sample, samples_to_rows
 from ..store import DatasetWriter, parameters_key, read_manifest
 from .base import ConversionError, Converter, FrameError, FrameSkip
 from .cloud import cap_points
 from .config import PrepareConfig
 from .hooks import ContributingFrame, load_annotator
 from .pairing import LoadedFrame, PairingTask, load_frame
+from .rawio import read_bytes
 
 log = logging.getLogger(__name__)
 
 
 @dataclass
 class TaskResult:
-    """What one task produced: its samples in frame order, encoded by `sample_to_row` (so PNG encoding
-    runs in the worker, not in the writing process), and the frames it left out."""
+    """What one task produced: its samples in frame order, encoded by `samples_to_rows` (so media encoding
+    and cloud hashing run in the worker, not in the writing process; the images of a fragment share one
+    `CloudRow`, pickled once), and the frames it left out."""
 
     rows: list[dict[str, Any]]
     skips: list[FrameSkip]
@@ -67,15 +69,18 @@ class TaskRunner:
         }
 
     def __call__(self, task: PairingTask) -> TaskResult:
-        samples, skips = self.samples(task)
-        rows, shared = [], {}
-        for sample in samples:
-            row = sample_to_row(sample)
-            # The images of a fragment share its cloud: one array object, so pickling sends it once.
-            for key, array in (("points", sample.points), ("colors", sample.colors)):
-                row[key] = shared.setdefault((key, id(array)), row[key])
-            rows.append(row)
-        return TaskResult(rows, skips, len(task.refs))
+        samples, skips, sources = self.samples(task)
+        return TaskResult(samples_to_rows(samples, self.config.media, sources), skips, len(task.refs))
+
+    def _source_media(self, frame: LoadedFrame) -> dict[str, bytes] | None:
+        """The raw file bytes the `source` encoding may store for a frame: those the converter's optional
+        `media_sources(ref, frame)` names as decoding to exactly the stored array (never after a resize)."""
+        media = self.config.media
+        wanted = [c for c in ("image", "depth") if media.of(c) == "source"]
+        listed = getattr(self.converter, "media_sources", None)
+        if not wanted or listed is None or frame.resize is not None:
+            return None
+        return {c: read_bytes(path) for c, path in listed(frame.ref, frame.frame).items() if c in wanted}
 
     def _load(self, task: PairingTask) -> tuple[list[LoadedFrame | None], list[FrameSkip]]:
         """The task's frames, None for each that failed, and a skip record for each failure."""
@@ -89,8 +94,9 @@ class TaskRunner:
                 skips.append(self._skip(ref, exc.reason, exc.detail, exc.path))
         return loaded, skips
 
-    def samples(self, task: PairingTask) -> tuple[list[Sample], list[FrameSkip]]:
-        """The task's samples (annotated when a segmenter is set) and skip records."""
+    def samples(self, task: PairingTask) -> tuple[list[Sample], list[FrameSkip], list[dict[str, bytes] | None]]:
+        """The task's samples (annotated when a segmenter is set), skip records, and per sample the raw
+        media bytes the `source` encoding stores (see `_source_media`)."""
         cfg, conv = self.config, self.converter
         custom = conv.run_task(task, cfg)
         if custom is not None:
@@ -98,7 +104,7 @@ class TaskRunner:
             if self.annotate is not None:
                 frames_of = getattr(conv, "contributing_frames", None)
                 samples = [self.annotate(sample, frames_of(sample, cfg) if frames_of else []) for sample in samples]
-            return samples, skips
+            return samples, skips, [None] * len(samples)
         loaded, skips = self._load(task)
         valid = [k for k, f in enumerate(loaded) if f is not None]
         anchor = task.anchor if task.anchor is not None else (valid[0] if valid else None)
@@ -106,7 +112,7 @@ class TaskRunner:
         if anchor is None or loaded[anchor] is None:
             why = f"no frame of {task.name} loaded" if anchor is None else f"the anchor frame of {task.name} did not load"
             skips += [self._skip(task.refs[k], "empty_fragment", why) for k in images]
-            return [], skips
+            return [], skips, []
         frames = [loaded[k] for k in valid]
         anchor_frame = loaded[anchor]
         points, colours, info = conv.build_cloud(frames, valid.index(anchor), cfg)
@@ -115,7 +121,7 @@ class TaskRunner:
         points, colours, kept = cap_points(points, colours, cfg.max_points, cloud_id, cfg.seed)
         if len(points) == 0:
             skips += [self._skip(task.refs[k], "empty_fragment", f"no valid depth in {task.name}") for k in images]
-            return [], skips
+            return [], skips, []
         T_world_cloud = anchor_frame.frame.T_world_cam
         T_cloud_world = invert(T_world_cloud)
         fused = set(info.get("fused_frames", []))
@@ -124,7 +130,7 @@ class TaskRunner:
             for f in frames
             if f.ref.frame in fused
         ]
-        samples = []
+        samples, sources = [], []
         for k in images:
             frame = loaded[k]
             T = invert(frame.frame.T_world_cam) @ T_world_cloud
@@ -151,7 +157,8 @@ class TaskRunner:
             if self.annotate is not None:
                 sample = self.annotate(sample, contributing)
             samples.append(sample)
-        return samples, skips
+            sources.append(self._source_media(frame))
+        return samples, skips, sources
 
 
 _WORKER: TaskRunner | None = None
@@ -273,7 +280,7 @@ def prepare(
 
     parameters = {**config.parameters(), "options": converter.parameters()}
     chosen = select_scenes(converter.discover_scenes(), scenes, converter.raw_root)
-    writer = DatasetWriter(out, converter.name, f"i2pbench.datasets:{converter.name}", converter.version, parameters, overwrite)
+    writer = DatasetWriter(out, converter.name, f"i2pbench.datasets:{converter.name}", converter.version, parameters, overwrite, config.media)
     check_parameters(writer.dataset_dir, parameters, overwrite)
     summary = PrepareSummary(writer.dataset_dir)
     executor = TaskExecutor(converter, config)
@@ -293,8 +300,7 @@ def prepare(
                         if (skip.sequence, skip.frame, skip.reason) not in seen:
                             seen.add((skip.sequence, skip.frame, skip.reason))
                             sw.skip(f"{skip.sequence}/{skip.frame}", skip.path, skip.reason, skip.detail)
-                    for row in result.rows:
-                        sw.add_row(row)
+                    sw.add_rows(result.rows)
                     bar.update(result.frames)
                     bar.set_postfix(samples=sw.count, skipped=len(sw.skipped))
                 summary.written[scene] = Counter(sw.splits)

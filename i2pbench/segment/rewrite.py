@@ -1,16 +1,17 @@
-"""(Re)segment a prepared dataset in place, one Parquet part at a time (`i2pbench segment`).
+"""(Re)segment a prepared dataset in place, scene by scene, one Parquet part at a time (`i2pbench segment`).
 
-Each part is decoded, every sample annotated (`annotate.Annotator`), and the part written again through
-the store's `PartWriter` into a temporary folder beside it, then renamed over the old part; right after,
-the part's SHA-256 in `manifest.json` is updated (atomically) and the scene's entry records the
-segmentation used. An interruption leaves every part either old or new, never partial; a part renamed
-just before an interruption has a stale manifest hash, which `validate` reports and a rerun repairs.
+Each part is decoded (either format version), every sample annotated (`annotate.Annotator`), and the
+scene rewritten by `store.rewrite_scene` in format_version 2 with the part's media encodings: the new
+clouds (their seg3d changed) go to new cloud tables first, then each part is renamed over the old one,
+and cloud tables nothing refers to any more are removed. Then the scene's SHA-256s in `manifest.json`
+are updated (atomically) and its entry records the segmentation used. An interruption leaves every part
+either old or new, never partial; hashes left stale by an interruption are reported by `validate` and
+repaired by a rerun.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -18,11 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import pyarrow.parquet as pq
-
-from ..reader import decode_batch, find_parts, part_metadata
+from ..format import PNG_MEDIA
+from ..reader import CloudIndex, PartReader, find_parts
 from ..sample import Sample
-from ..store import MANIFEST, PartWriter, read_manifest, sha256_file, write_json_atomic
+from ..store import MANIFEST, read_manifest, record_rewrite, rewrite_scene
 from .annotate import Annotator, make_annotator, own_view
 
 
@@ -80,25 +80,17 @@ def _frames_of(sample: Sample, raw_frames, fallback_reason: str, report: Segment
     return [own_view(sample, raw_root)]
 
 
-def rewrite_part(part: Path, annotate: Callable[[Sample], Sample], extra_metadata: dict[str, Any]) -> int:
-    """Annotate every sample of a part and replace the part atomically; returns the sample count."""
-    metadata = {**part_metadata(part), **extra_metadata}
-    samples = [annotate(s) for s in decode_batch(pq.read_table(part), part)]
-    tmpdir = part.parent / f".segment-{part.stem}.tmp"
-    shutil.rmtree(tmpdir, ignore_errors=True)
-    tmpdir.mkdir()
-    writer = PartWriter(tmpdir, metadata, part_bytes=1 << 62)
-    try:
-        for sample in samples:
-            writer.add(sample)
-        (written,) = writer.commit()
-        os.replace(written, part)
-    except BaseException:
-        writer.abort()
-        raise
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
-    return len(samples)
+def rewrite_parts(parts: list[Path], annotate: Callable[[Sample], Sample], extra_metadata: dict[str, Any]) -> list[Path]:
+    """Annotate every sample of some parts of one scene and rewrite them in place (`store.rewrite_scene`);
+    returns the scene's files afterwards."""
+    clouds = CloudIndex(parts[0].parent)
+
+    def produce(part: Path) -> tuple[list[Sample], dict[str, Any]]:
+        opened = PartReader(part, clouds)
+        samples = [annotate(s) for s in opened.decode(opened.read_groups(range(opened.num_row_groups)))]
+        return samples, {**opened.meta, "media": opened.meta.get("media", PNG_MEDIA.as_dict()), **extra_metadata}
+
+    return rewrite_scene(parts[0].parent, parts, produce)
 
 
 def segment_dataset(
@@ -120,21 +112,22 @@ def segment_dataset(
         raise FileNotFoundError(f"{root}: no parts found")
     raw = None if raw_root is None else Path(raw_root)
     loaders: dict[Path, tuple] = {}
-    for part in parts:
-        dataset_dir, scene = part.parents[1], part.parent.name
+    for scene_dir in sorted({p.parent for p in parts}):
+        dataset_dir, scene = scene_dir.parent, scene_dir.name
         if dataset_dir not in loaders:
             loaders[dataset_dir] = _raw_frames(dataset_dir, raw)
         raw_frames, reason = loaders[dataset_dir]
-        count = rewrite_part(part, lambda s: annotator(s, _frames_of(s, raw_frames, reason, report, raw)), {"segmentation": record})
-        report.samples += count
-        manifest = read_manifest(dataset_dir)
-        entry = (manifest or {}).get("scenes", {}).get(scene)
-        if entry is not None:
-            entry.setdefault("files", {})[str(part.relative_to(dataset_dir))] = sha256_file(part)
-            entry["segmentation"] = record
-            write_json_atomic(dataset_dir / MANIFEST, manifest)
-        report.parts.append(str(part))
+        counted = report.samples
+
+        def annotate(sample: Sample) -> Sample:
+            report.samples += 1
+            return annotator(sample, _frames_of(sample, raw_frames, reason, report, raw))
+
+        scene_parts = [p for p in parts if p.parent == scene_dir]
+        files = rewrite_parts(scene_parts, annotate, {"segmentation": record})
+        recorded = record_rewrite(dataset_dir, scene, files, {"segmentation": record})
+        report.parts.extend(str(p) for p in scene_parts)
         if progress is not None:
-            progress(f"{part}: {count} samples" + ("" if entry is not None else " (no manifest entry: hash not recorded)"))
+            progress(f"{scene_dir}: {report.samples - counted} samples in {len(scene_parts)} parts" + ("" if recorded else " (no manifest entry: hashes not recorded)"))
     report.seconds = time.perf_counter() - started
     return report
