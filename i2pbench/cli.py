@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from .commands import demo, evaluate, inspect_cmd, prepare, report, run, segment, show, synth, train, validate
+from .commands import demo, evaluate, inspect_cmd, migrate, prepare, report, run, segment, show, synth, train, validate
 
 app = typer.Typer(
     name="i2pbench",
@@ -18,6 +18,7 @@ app = typer.Typer(
 app.command("synth")(synth.main)
 app.command("prepare")(prepare.main)
 app.command("validate")(validate.main)
+app.command("migrate")(migrate.main)
 app.command("inspect")(inspect_cmd.main)
 app.command("show")(show.main)
 app.command("segment")(segment.main)

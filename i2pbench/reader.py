@@ -308,17 +308,25 @@ class SampleReader:
         self.sample_ids = _as_set(sample_ids)
         for part in self.parts:
             part_metadata(part)
+        self._reset()
+
+    def _reset(self) -> None:
+        self._pid = os.getpid()
         self._open: dict[Path, PartReader] = {}
         self._clouds: dict[Path, CloudIndex] = {}
 
     def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        state["_open"], state["_clouds"] = {}, {}  # file handles and caches stay in their process
-        return state
+        return {k: v for k, v in self.__dict__.items() if k not in ("_pid", "_open", "_clouds")}  # handles and caches stay in their process
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._reset()
 
     def part(self, path: Path) -> PartReader:
-        """The open part (opened on first use in this process)."""
+        """The open part (opened on first use in this process, also after a fork)."""
         path = Path(path)
+        if self._pid != os.getpid():
+            self._reset()
         if path not in self._open:
             if path.parent not in self._clouds:
                 self._clouds[path.parent] = CloudIndex(path.parent)

@@ -171,9 +171,9 @@ class _TableFiles:
 class CloudWriter:
     """Streams the distinct clouds of one scene into temporary cloud tables, each cloud once."""
 
-    def __init__(self, folder: Path, metadata: dict[str, Any], part_bytes: int = PART_BYTES, first_index: int = 0):
+    def __init__(self, folder: Path, metadata: dict[str, Any], part_bytes: int | None = None, first_index: int = 0):
         self.metadata = {**metadata, "table": "clouds"}
-        self.files = _TableFiles(folder, "clouds", CLOUD_OPTIONS, part_bytes, first_index)
+        self.files = _TableFiles(folder, "clouds", CLOUD_OPTIONS, part_bytes or PART_BYTES, first_index)
         self.ids: set[str] = set()
 
     def add(self, cloud: CloudRow) -> None:
@@ -188,11 +188,11 @@ class PartWriter:
     """Streams samples of one scene into temporary sample tables and their clouds into `clouds`;
     `commit` renames the sample tables into place (commit the clouds first)."""
 
-    def __init__(self, scene_dir: Path, metadata: dict[str, Any], clouds: CloudWriter, part_bytes: int = PART_BYTES):
+    def __init__(self, scene_dir: Path, metadata: dict[str, Any], clouds: CloudWriter, part_bytes: int | None = None):
         self.metadata = {**metadata, "table": "samples"}
         self.media = MediaEncoding(**{k: metadata["media"][k] for k in ("image", "depth")})
         codecs = sample_compression(self.media)
-        self.files = _TableFiles(scene_dir, "part", dict(compression=codecs, use_dictionary=list(DICTIONARY_COLUMNS)), part_bytes)
+        self.files = _TableFiles(scene_dir, "part", dict(compression=codecs, use_dictionary=list(DICTIONARY_COLUMNS)), part_bytes or PART_BYTES)
         self.clouds = clouds
         self._rows: list[dict[str, Any]] = []
         self.count = 0

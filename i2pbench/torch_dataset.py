@@ -12,7 +12,10 @@ from .sample import Sample
 
 
 class I2PDataset(Dataset):
-    """Map-style Dataset of `Sample`s (or `transform(sample)`), read lazily by row group."""
+    """Map-style Dataset of `Sample`s (or `transform(sample)`). Item k reads only its own sample (a
+    format_version 2 row group holds one) and its cloud; it pickles without open files, so each
+    DataLoader worker opens the parts it reads on first use (with `fork` too). `transform` must be
+    picklable (module-level) for workers started by `spawn` or `forkserver`."""
 
     def __init__(self, reader: SampleReader, transform: Callable[[Sample], Any] | None = None):
         self.reader = reader
