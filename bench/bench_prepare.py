@@ -1,17 +1,21 @@
-"""Conversion speed of `prepare 7scenes` (1 and 2 workers) against a plain per-frame numpy + Open3D script.
+"""Conversion speed of `prepare 7scenes` (format_version 2, 1 and 2 workers, default and PNG media) against
+a plain per-frame numpy + Open3D script, measured in interleaved rounds in one process.
 
 Both sides read the same synthetic 7-Scenes frames (`i2pbench.synth`), register depth into the colour
 camera, back-project it, fuse each fragment of `--fragment-frames` frames in its first camera and
 voxel-downsample it at 1.5 cm with colour averaging. The baseline does that and nothing more, with the
 usual single voxel_down_sample of the whole fragment; `prepare` additionally resizes/quantises depth,
-computes overlaps, encodes PNGs and writes Parquet parts and the manifest. Run:
-    .venv/bin/python bench/bench_prepare.py [--frames 50] [--fragment-frames 25] [--raw /tmp/i2p-bench-7s]
+computes overlaps, encodes media and writes the sample and cloud tables and the manifest. `--profile`
+prints where a 1-worker `prepare` spends its time. Run:
+    .venv/bin/python bench/bench_prepare.py [--frames 100] [--fragment-frames 5] [--rounds 3] [--profile]
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import os
+import pstats
 import shutil
 import tempfile
 import time
@@ -26,9 +30,6 @@ from threadpoolctl import threadpool_limits
 from i2pbench.convert import PrepareConfig, get_converter
 from i2pbench.convert.pipeline import prepare
 from i2pbench.reader import SampleReader
-
-K_COLOUR = np.array([[525.0, 0, 320.0], [0, 525.0, 240.0], [0, 0, 1]])
-K_DEPTH = np.array([[585.0, 0, 320.0], [0, 585.0, 240.0], [0, 0, 1]])
 
 
 def plain_fragment_clouds(raw: Path, fragment_frames: int, voxel: float) -> tuple[int, list[np.ndarray]]:
@@ -84,46 +85,77 @@ def parallel_capacity() -> float:
     return 2 * alone / together
 
 
+VARIANTS = {  # name: (workers, image encoding, depth encoding)
+    "prepare v2, 1 worker": (1, None, None),
+    "prepare v2, 2 workers": (2, None, None),
+    "prepare v2 PNG media, 2 workers": (2, "png", "png"),
+}
+
+
+def run_prepare(raw: Path, fragment_frames: int, workers: int, image: str | None, depth: str | None) -> tuple[float, Path, object]:
+    out = Path(tempfile.mkdtemp(prefix="i2p-bench-out-"))
+    media = {k: v for k, v in (("image_encoding", image), ("depth_encoding", depth)) if v is not None}
+    config = PrepareConfig(fragment_frames=fragment_frames, workers=workers, min_overlap=0.0, **media)
+    start = time.perf_counter()
+    summary = prepare(get_converter("7scenes")(raw), out, config, progress=False)
+    return time.perf_counter() - start, out, summary
+
+
+def profile_prepare(raw: Path, fragment_frames: int, top: int = 25) -> None:
+    """cProfile of a 1-worker prepare, by own time."""
+    profiler = cProfile.Profile()
+    with threadpool_limits(1):
+        profiler.enable()
+        _, out, _ = run_prepare(raw, fragment_frames, 1, None, None)
+        profiler.disable()
+    shutil.rmtree(out)
+    pstats.Stats(profiler).sort_stats("tottime").print_stats(top)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=50, help="frames per sequence (2 sequences)")
-    parser.add_argument("--fragment-frames", type=int, default=25)
-    parser.add_argument("--raw", type=Path, default=Path(tempfile.gettempdir()) / "i2p-bench-7scenes")
+    parser.add_argument("--frames", type=int, default=100, help="frames per sequence (2 sequences)")
+    parser.add_argument("--fragment-frames", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best of each is reported")
+    parser.add_argument("--raw", type=Path, default=None, help="synthetic raw data (made when absent)")
+    parser.add_argument("--profile", action="store_true", help="also profile a 1-worker prepare")
     args = parser.parse_args()
-
-    if not (args.raw / "synth.json").exists():
+    raw = args.raw or Path(tempfile.gettempdir()) / f"i2p-bench-7scenes-{2 * args.frames}"
+    if not (raw / "synth.json").exists():
         from i2pbench.synth import synthesize
 
         with threadpool_limits(1):
-            synthesize(args.raw, "7scenes", scenes=1, frames=args.frames, seed=0, overwrite=args.raw.exists())
-    rows, samples = [], {}
+            synthesize(raw, "7scenes", scenes=1, frames=args.frames, seed=0, overwrite=raw.exists())
     load_before = os.getloadavg()[0]
-    with threadpool_limits(1):  # same BLAS setting as the pipeline's workers
-        start, cpu = time.perf_counter(), time.process_time()
-        n_frames, base_clouds = plain_fragment_clouds(args.raw, args.fragment_frames, 0.015)
-        base_s, base_cpu = time.perf_counter() - start, time.process_time() - cpu
-    rows.append(["plain numpy + Open3D script (writes nothing)", n_frames, base_s, n_frames / base_s, 1.0, f"{base_cpu:.2f}", "1.00", 0, int(np.mean([len(c) for c in base_clouds]))])
-    for workers in (1, 2):
-        out = Path(tempfile.mkdtemp(prefix="i2p-bench-out-"))
-        config = PrepareConfig(fragment_frames=args.fragment_frames, workers=workers, min_overlap=0.0)
-        start, cpu = time.perf_counter(), time.process_time()
-        summary = prepare(get_converter("7scenes")(args.raw), out, config, progress=False)
-        seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
-        samples[workers] = {s.sample_id: s for s in SampleReader(out)}
-        written = sum(p.stat().st_size for p in out.rglob("*.parquet"))
-        points = int(np.mean([len(s.points) for s in samples[workers].values()]))
-        # With workers the CPU time of the worker processes is not visible from here: only wall time counts.
-        cpu_cells = [f"{cpu:.2f}", f"{base_cpu / cpu:.2f}"] if workers == 1 else ["(in workers)", ""]
-        rows.append([f"prepare 7scenes, {workers} worker(s), {written / 1e6:.0f} MB written", n_frames, seconds, n_frames / seconds, base_s / seconds, *cpu_cells, summary.n_samples, points])
-        shutil.rmtree(out)
-    headers = ["run", "frames", "wall s", "frames/s", "wall speed-up", "CPU s", "CPU speed-up", "samples", "mean cloud points"]
-    print(tabulate(rows, headers=headers, floatfmt=".2f"))
-    print(f"{os.cpu_count()} CPUs; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
+    times: dict[str, list[float]] = {"plain": [], **{name: [] for name in VARIANTS}}
+    written, samples, base_clouds = {}, {}, None
+    for _ in range(args.rounds):
+        with threadpool_limits(1):  # same BLAS setting as the pipeline's workers
+            start = time.perf_counter()
+            n_frames, base_clouds = plain_fragment_clouds(raw, args.fragment_frames, 0.015)
+            times["plain"].append(time.perf_counter() - start)
+        for name, variant in VARIANTS.items():
+            seconds, out, summary = run_prepare(raw, args.fragment_frames, *variant)
+            times[name].append(seconds)
+            written[name] = (sum(p.stat().st_size for p in out.rglob("*.parquet")), summary.n_samples)
+            if name not in samples:
+                samples[name] = {s.sample_id: s for s in SampleReader(out)}
+            shutil.rmtree(out)
+    base = min(times["plain"])
+    rows = [["plain numpy + Open3D script (writes nothing)", n_frames, base, n_frames / base, 1.0, "", ""]]
+    for name in VARIANTS:
+        best = min(times[name])
+        size, n = written[name]
+        rows.append([name, n_frames, best, n_frames / best, base / best, f"{size / 1e6:.1f}", f"{size / n / 1e3:.0f}"])
+    print(tabulate(rows, headers=["run", "frames", "best wall s", "frames/s", "x plain", "MB written", "kB per sample"], floatfmt=".2f"))
+    print(f"{args.rounds} interleaved rounds; {os.cpu_count()} CPUs; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
           f"two busy processes got {parallel_capacity():.2f} CPUs' worth (2.00 = two free cores)")
     # Both downsample the same union of points; the grids differ (origin 0 vs the cloud's minimum).
-    anchors = [s for s in samples[1].values() if s.frame == s.source["anchor_frame"]]
-    gaps = [np.median(cKDTree(c).query(s.points)[0]) for s, c in zip(sorted(anchors, key=lambda s: (s.sequence, s.frame)), base_clouds)]
+    anchors = sorted((s for s in samples["prepare v2, 1 worker"].values() if s.frame == s.source["anchor_frame"]), key=lambda s: (s.sequence, s.frame))
+    gaps = [np.median(cKDTree(c).query(s.points)[0]) for s, c in zip(anchors, base_clouds)]
     print(f"median NN distance pipeline cloud -> plain cloud: {1000 * float(np.mean(gaps)):.1f} mm (voxel 15 mm)")
+    if args.profile:
+        profile_prepare(raw, args.fragment_frames)
 
 
 if __name__ == "__main__":

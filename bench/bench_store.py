@@ -1,37 +1,76 @@
-"""Reading speed: the Parquet sample store against per-frame PNG + .npy files holding the same data.
+"""Reading speed and size: the Parquet store (format_version 1, and 2 in each media encoding) against
+per-frame PNG + .npy files holding the same data, on synthetic and on real images.
 
-Both sides decode image, depth, points and colours to numpy arrays. Run:
-    .venv/bin/python bench/bench_store.py [--samples 48] [--points 100000] [--repeats 3]
+Every reader decodes image, depth, points and colours to numpy arrays. Samples come in fragments of
+`--fragment` images sharing one cloud (format_version 2 stores it once; v1 and the per-frame files once
+per image); `--fragment 1` gives every sample its own cloud. Sequential reads iterate a `SampleReader`,
+random reads take `I2PDataset[k]` in a shuffled order (per-frame files read the same either way). The
+variants are timed in interleaved rounds in one process; the best round is reported. Run:
+    .venv/bin/python bench/bench_store.py [--samples 40] [--points 100000] [--fragment 5] [--rounds 3] [--real ../shared/realdata]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from tabulate import tabulate
 
+from i2pbench import imageio
+from i2pbench.format import MediaEncoding
+from i2pbench.geometry import backproject
 from i2pbench.reader import SampleReader
+from i2pbench.sample import Sample
 from i2pbench.store import DatasetWriter
 from i2pbench.toy import toy_sample
+from i2pbench.torch_dataset import I2PDataset
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from v1_store import write_v1_scene  # noqa: E402  (the format_version 1 writer lives with the tests)
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
+V2_VARIANTS = {"v2 png": ("png", "png"), "v2 raw-zstd": ("raw-zstd", "raw-zstd"), "v2 default (raw-lz4 / raw-zstd)": (MediaEncoding.image, MediaEncoding.depth), "v2 raw-lz4": ("raw-lz4", "raw-lz4"), "v2 raw": ("raw", "raw")}
 
 
-def make_samples(n: int, points: int):
-    base = toy_sample(0)
+def real_frames(root: Path) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """(RGB image, uint16 depth, depth units per metre) of the real 640x480 colour+depth pairs."""
+    pairs = [(c, str(c).replace("color.jpg", "depth.png"), 1000.0) for c in sorted(root.glob("7scenes/**/*.color.jpg"))]
+    pairs += [(c, str(c).replace("-color.png", "-depth.png"), 10000.0) for c in sorted(root.glob("rgbd_scenes_v2/**/*-color.png"))]
+    pairs += [(c, str(c).replace("TUM_color", "TUM_depth"), 5000.0) for c in sorted(root.glob("tum_rgbd/**/TUM_color.png"))]
+    return [(imageio.read_rgb(c), imageio.read_gray16(d), s) for c, d, s in pairs]
+
+
+def make_samples(n: int, points: int, fragment: int, real: Path | None) -> list[Sample]:
+    """n samples of 640x480 image + depth with `points`-point clouds, `fragment` samples per cloud;
+    images and depth from the real files when `real` is given (clouds back-projected from them)."""
+    frames = real_frames(real) if real else None
     rng = np.random.default_rng(0)
+    samples = []
     for k in range(n):
         s = toy_sample(k % 4, frame=k)
-        idx = rng.integers(0, len(base.points), points)
-        s.points = (base.points[idx] + rng.normal(0, 0.01, (points, 3))).astype(np.float32)
-        s.colors = base.colors[idx]
-        yield s
+        if frames:
+            s.image, s.depth, s.depth_scale = frames[k % len(frames)]
+        if k % fragment == 0:
+            if frames:
+                cam, uv = backproject(s.depth_m, s.intrinsics)
+                pick = rng.integers(0, len(cam), points)
+                cloud = (cam[pick] + rng.normal(0, 0.002, (points, 3))).astype(np.float32), s.image[uv[pick, 1].astype(int), uv[pick, 0].astype(int)]
+            else:
+                base = toy_sample(0)
+                pick = rng.integers(0, len(base.points), points)
+                cloud = (base.points[pick] + rng.normal(0, 0.01, (points, 3))).astype(np.float32), base.colors[pick]
+        s.points, s.colors = cloud
+        samples.append(s)
+    return samples
 
 
-def write_files(root: Path, samples) -> list[Path]:
+def write_files(root: Path, samples: list[Sample]) -> list[Path]:
     dirs = []
     for s in samples:
         d = root / f"{s.frame:06d}"
@@ -56,45 +95,72 @@ def read_files(dirs: list[Path]) -> int:
     return n
 
 
+def ok(s: Sample) -> int:
+    return int(s.image.shape[0] > 0 and s.depth.shape[0] > 0 and len(s.points) == len(s.colors))
+
+
 def read_store(root: Path) -> int:
-    return sum(int(s.image.shape[0] > 0 and s.depth.shape[0] > 0 and len(s.points) == len(s.colors)) for s in SampleReader(root))
+    return sum(ok(s) for s in SampleReader(root))
 
 
-def best_of(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+def read_random(root: Path, order: np.ndarray) -> int:
+    dataset = I2PDataset(SampleReader(root))
+    return sum(ok(dataset[int(k)]) for k in order)
+
+
+def write_stores(tmp: Path, samples: list[Sample]) -> dict[str, Path]:
+    roots = {"v1 (PNG, nested clouds)": tmp / "v1"}
+    write_v1_scene(roots["v1 (PNG, nested clouds)"], "bench", "scene", samples)
+    for name, (image, depth) in V2_VARIANTS.items():
+        roots[name] = tmp / name.replace(" ", "_").replace("/", "")
+        with DatasetWriter(roots[name], "bench", "bench", "1", {}, media=MediaEncoding(image, depth)).scene("scene") as sw:
+            for k in range(0, len(samples)):
+                sw.add(samples[k])
+    return roots
+
+
+def size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file() and p.suffix in (".parquet", ".png", ".npy", ".json") and p.name != "manifest.json")
+
+
+def bench(samples: list[Sample], rounds: int, label: str) -> list[list]:
+    n = len(samples)
+    order = np.random.default_rng(1).permutation(n)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        roots = write_stores(tmp, samples)
+        dirs = write_files(tmp / "files", samples)
+        readers = {"per-frame PNG + .npy": (lambda: read_files(dirs), lambda: read_files([dirs[k] for k in order]))}
+        readers.update({name: (lambda r=root: read_store(r), lambda r=root: read_random(r, order)) for name, root in roots.items()})
+        times = {name: ([], []) for name in readers}
+        for _ in range(rounds):  # interleaved, so that machine noise hits every reader alike
+            for name, fns in readers.items():
+                for fn, out in zip(fns, times[name]):
+                    start = time.perf_counter()
+                    assert fn() == n
+                    out.append(time.perf_counter() - start)
+        sizes = {name: size(root) for name, root in roots.items()} | {"per-frame PNG + .npy": size(tmp / "files")}
+    files_seq = min(times["per-frame PNG + .npy"][0])
+    rows = []
+    for name, (seq, rnd) in times.items():
+        rows.append([label, name, 1000 * min(seq) / n, 1000 * min(rnd) / n, files_seq / min(seq), min(seq) / min(rnd), sizes[name] / n / 1e3])
+    return rows
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--samples", type=int, default=48)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=40)
     parser.add_argument("--points", type=int, default=100000)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--fragment", type=int, default=5, help="samples sharing one cloud")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--real", type=Path, default=REAL, help="real samples folder (skipped when absent)")
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        writer = DatasetWriter(tmp / "store", "bench", "bench", "1", {})
-        with writer.scene("scene") as sw:
-            for s in make_samples(args.samples, args.points):
-                sw.add(s)
-        dirs = write_files(tmp / "files", make_samples(args.samples, args.points))
-        assert read_store(tmp / "store") == read_files(dirs) == args.samples
-        # Alternate the two readers so that machine noise hits both alike.
-        t_files, t_store = [], []
-        for _ in range(args.repeats):
-            t_files.append(best_of(lambda: read_files(dirs), 1))
-            t_store.append(best_of(lambda: read_store(tmp / "store"), 1))
-        files_rate, store_rate = args.samples / min(t_files), args.samples / min(t_store)
-        store_mb = sum(p.stat().st_size for p in (tmp / "store").rglob("*.parquet")) / 1e6
-        files_mb = sum(p.stat().st_size for p in (tmp / "files").rglob("*") if p.is_file()) / 1e6
-    print(f"{args.samples} samples of 640x480 image + depth + {args.points} points, best of {args.repeats}")
-    print(f"per-frame PNG+npy : {files_rate:7.1f} samples/s  ({files_mb:.0f} MB on disk)")
-    print(f"Parquet store     : {store_rate:7.1f} samples/s  ({store_mb:.0f} MB on disk)")
-    print(f"ratio store/files : {store_rate / files_rate:.2f}x")
+    rows = bench(make_samples(args.samples, args.points, args.fragment, None), args.rounds, "synthetic")
+    if args.real.is_dir():
+        rows += bench(make_samples(args.samples, args.points, args.fragment, args.real), args.rounds, "real")
+    headers = ["images", "store", "ms/sample seq", "ms/sample random", "x files (seq)", "random/seq speed", "kB/sample"]
+    print(f"{args.samples} samples of 640x480 image + depth + {args.points} points, {args.fragment} samples per cloud, best of {args.rounds} interleaved rounds")
+    print(tabulate(rows, headers=headers, floatfmt=".2f"))
 
 
 if __name__ == "__main__":

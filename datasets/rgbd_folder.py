@@ -162,6 +162,10 @@ class RGBDFolderConverter(Converter):
             refs.append(FrameRef(scene, sequence, int(stem) if stem.isdigit() else k, files, info))
         return refs
 
+    def media_sources(self, ref: FrameRef, frame: RGBDFrame) -> dict[str, str]:
+        """Raw files that decode to exactly the frame's arrays (`source` encoding): colour and depth."""
+        return {"image": ref.files["image"], "depth": ref.files["depth"]}
+
     def load_frame(self, ref: FrameRef) -> RGBDFrame:
         source = ref.info["pose_source"]
         if source == "trajectory":

@@ -112,6 +112,10 @@ class RgbdScenesV2(Converter):
             refs.append(FrameRef(scene, sequence, frame, files, {"pose": poses[frame] if frame < len(poses) else None}))
         return refs
 
+    def media_sources(self, ref: FrameRef, frame: RGBDFrame) -> dict[str, str]:
+        """Raw files that decode to exactly the frame's arrays (`source` encoding): colour and depth."""
+        return {"image": ref.files["image"], "depth": ref.files["depth"]}
+
     def load_frame(self, ref: FrameRef) -> RGBDFrame:
         pose = ref.info["pose"]
         if pose is None:

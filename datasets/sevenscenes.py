@@ -99,6 +99,11 @@ class SevenScenes(Converter):
             refs.append(FrameRef(scene, sequence, frame, files))
         return refs
 
+    def media_sources(self, ref: FrameRef, frame: RGBDFrame) -> dict[str, str]:
+        """Raw files that decode to exactly the frame's arrays (`source` encoding): the colour file; the
+        depth is registered to the colour camera, so it is not one."""
+        return {"image": ref.files["image"]}
+
     def load_frame(self, ref: FrameRef) -> RGBDFrame:
         pose = read_matrix(ref.files["pose"])
         image = read_colour(ref.files["image"])

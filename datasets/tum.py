@@ -174,6 +174,11 @@ class TUM(Converter):
     def _undistort_maps(K: np.ndarray, dist: np.ndarray, width: int, height: int):
         return cv2.initUndistortRectifyMap(K, dist, None, K, (width, height), cv2.CV_32FC1)
 
+    def media_sources(self, ref: FrameRef, frame: RGBDFrame) -> dict[str, str]:
+        """Raw files that decode to exactly the frame's arrays (`source` encoding): colour and depth,
+        unless they were undistorted."""
+        return {} if frame.extra["undistorted"] else {"image": ref.files["image"], "depth": ref.files["depth"]}
+
     def load_frame(self, ref: FrameRef) -> RGBDFrame:
         if "depth" not in ref.files:
             raise FrameError("no_depth", ref.files["image"], f"no depth frame within {MAX_DT} s of {ref.info['timestamp']:.6f}")

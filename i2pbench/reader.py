@@ -182,10 +182,20 @@ def _decode_row_media(args) -> list[np.ndarray | None] | imageio.ImageDecodeErro
         return exc
 
 
+def _values(column: pa.ChunkedArray) -> list[pa.Buffer | None]:
+    """Every value of a binary column as a zero-copy buffer (None for nulls)."""
+    out: list[pa.Buffer | None] = []
+    for chunk in column.chunks:
+        offsets = np.frombuffer(chunk.buffers()[1], np.int32)[chunk.offset : chunk.offset + len(chunk) + 1]
+        data, valid = chunk.buffers()[2], chunk.is_valid().to_numpy(zero_copy_only=False)
+        out += [data.slice(int(offsets[k]), int(offsets[k + 1] - offsets[k])) if valid[k] else None for k in range(len(chunk))]
+    return out
+
+
 def _media(col: dict[str, pa.ChunkedArray], media: dict[str, str], heights: list, widths: list) -> list:
     """The decoded media of every row: in threads when any column needs an image codec."""
-    arrays = [col[c].combine_chunks() for c in MEDIA_COLUMNS]
-    jobs = [([a[k].as_buffer() if a[k].is_valid else None for a in arrays], media, heights[k], widths[k]) for k in range(len(heights))]
+    values = [_values(col[c]) for c in MEDIA_COLUMNS]
+    jobs = [([v[k] for v in values], media, heights[k], widths[k]) for k in range(len(heights))]
     if any(media[c] in ENCODED_MEDIA for c in MEDIA_COLUMNS) and len(jobs) > 1:
         return list(_decode_pool().map(_decode_row_media, jobs))
     return [_decode_row_media(job) for job in jobs]

@@ -27,8 +27,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .arrow_codec import fixed_list, nested_list
-from .format import CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
+from .arrow_codec import binary_column, fixed_list, nested_list
+from .format import CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
 from .sample import CloudRow, Sample, samples_to_rows
 
 log = logging.getLogger(__name__)
@@ -37,6 +37,7 @@ MANIFEST = "manifest.json"
 SAMPLE_ROW_GROUP = 1  # one sample per row group: reading one sample reads nothing else
 BATCH_ROWS = 16  # samples turned into one Arrow table before they are written
 DICTIONARY_COLUMNS = ("dataset", "scene", "sequence", "split", "cloud_id")
+STATISTICS_COLUMNS = ("sample_id", "dataset", "scene", "sequence", "frame", "split", "cloud_id")  # min/max of media blobs help no one
 # Byte-stream-split makes float columns both smaller and faster to decode than plain encoding; colours
 # and segment ids have few distinct values, so dictionary encoding stores them in a byte or less.
 CLOUD_OPTIONS = dict(compression="LZ4", use_dictionary=["cloud_id", "r", "g", "b", "seg3d"], use_byte_stream_split=["x", "y", "z"])
@@ -44,11 +45,13 @@ PART_BYTES = 256 * 1024 * 1024
 
 
 def rows_to_table(rows: Sequence[dict[str, Any]], schema: pa.Schema, metadata: dict[str, Any] | None = None) -> pa.Table:
-    """An Arrow table with `schema` from encoded rows (see `sample.sample_to_row`)."""
+    """An Arrow table with `schema` from encoded rows (see `sample.sample_to_row`); media bytes are not copied."""
     columns = []
     for f in schema:
         values = [r[f.name] for r in rows]
-        if pa.types.is_fixed_size_list(f.type):
+        if f.name in MEDIA_COLUMNS:
+            columns.append(binary_column(values))
+        elif pa.types.is_fixed_size_list(f.type):
             columns.append(fixed_list(values, f.type))
         elif pa.types.is_list(f.type):
             columns.append(nested_list(values, f.type))
@@ -56,7 +59,7 @@ def rows_to_table(rows: Sequence[dict[str, Any]], schema: pa.Schema, metadata: d
             columns.append(pa.array(values, f.type))
     if metadata is not None:
         schema = schema.with_metadata({METADATA_KEY: json.dumps(metadata, sort_keys=True).encode()})
-    return pa.Table.from_arrays(columns, schema=schema)
+    return pa.table(columns, schema=schema)
 
 
 def cloud_table(cloud: CloudRow, metadata: dict[str, Any]) -> pa.Table:
@@ -192,7 +195,8 @@ class PartWriter:
         self.metadata = {**metadata, "table": "samples"}
         self.media = MediaEncoding(**{k: metadata["media"][k] for k in ("image", "depth")})
         codecs = sample_compression(self.media)
-        self.files = _TableFiles(scene_dir, "part", dict(compression=codecs, use_dictionary=list(DICTIONARY_COLUMNS)), part_bytes or PART_BYTES)
+        options = dict(compression=codecs, use_dictionary=list(DICTIONARY_COLUMNS), write_statistics=list(STATISTICS_COLUMNS))
+        self.files = _TableFiles(scene_dir, "part", options, part_bytes or PART_BYTES)
         self.clouds = clouds
         self._rows: list[dict[str, Any]] = []
         self.count = 0

@@ -552,3 +552,29 @@ def test_real_rgbdv2_frames_fuse_at_depth_over_10000(realdata, tmp_path):
     prepare(conv, tmp_path, PrepareConfig(), progress=False)
     assert len(read_samples(tmp_path)) == 3
     assert_valid(tmp_path)
+
+
+# --- media encodings -------------------------------------------------------------------------------------
+
+
+def test_source_encoding_stores_the_raw_files_where_they_are_exact(raw7, out7, rawtum, tmp_path):
+    import pyarrow.parquet as pq
+
+    from i2pbench.reader import find_parts
+
+    def stored(root):
+        table = pq.read_table(find_parts(root), columns=["sample_id", "image", "depth", "source"])
+        return {sid: (img, dep, json.loads(src)["raw_files"]) for sid, img, dep, src in zip(*(table[c].to_pylist() for c in table.column_names))}
+
+    prepare(get_converter("7scenes")(raw7), tmp_path / "7s", PrepareConfig(image_encoding="source", depth_encoding="source", **FAST), progress=False)
+    for sid, (image, depth, files) in stored(tmp_path / "7s").items():
+        assert image == (raw7 / files["image"]).read_bytes()  # the colour file as is
+        assert depth[:4] == b"\x89PNG" and depth != (raw7 / files["depth"]).read_bytes()  # registered depth: a new PNG
+    for a, b in zip(read_samples(out7), read_samples(tmp_path / "7s")):  # the same samples as the default encodings
+        np.testing.assert_array_equal(a.image, b.image)
+        np.testing.assert_array_equal(a.depth, b.depth)
+        np.testing.assert_array_equal(a.points, b.points)
+    prepare(get_converter("tum")(rawtum), tmp_path / "tum", PrepareConfig(image_encoding="source", depth_encoding="source", fragment_frames=6), progress=False)
+    for sid, (image, depth, files) in stored(tmp_path / "tum").items():  # fr3 has no distortion: both files as they are
+        assert image == (rawtum / files["image"]).read_bytes() and depth == (rawtum / files["depth"]).read_bytes()
+    assert_valid(tmp_path / "tum")

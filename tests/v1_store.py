@@ -1,5 +1,6 @@
-"""Writing format_version 1 datasets, as the i2pbench releases before format_version 2 did, so that the
-tests can read and migrate them (the package itself only writes format_version 2)."""
+"""Writing format_version 1 datasets as the i2pbench releases before format_version 2 did (same schema,
+row groups of 64, Parquet options), so that tests and benchmarks can read and migrate them (the package
+itself only writes format_version 2)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pyarrow.parquet as pq
 
 from i2pbench import imageio
 from i2pbench.arrow_codec import fixed_list, nested_list
-from i2pbench.format import CONVENTIONS, METADATA_KEY, SAMPLE_SCHEMA_V1
+from i2pbench.format import CONVENTIONS, METADATA_KEY, SAMPLE_SCHEMA_V1, leaf_paths
 from i2pbench.sample import EDGE_DTYPE
 from i2pbench.store import parameters_key, sha256_file
 
@@ -52,7 +53,9 @@ def write_v1_scene(root: Path, dataset: str, scene: str, samples: list, paramete
             else:
                 columns.append(pa.array(values, f.type))
         path = scene_dir / f"part-{k:05d}.parquet"
-        pq.write_table(pa.Table.from_arrays(columns, schema=schema), path, row_group_size=V1_ROW_GROUP, compression="zstd")
+        codecs = {c: ("NONE" if c.split(".")[0] in ("image", "depth", "seg2d") else "ZSTD") for c in leaf_paths(SAMPLE_SCHEMA_V1)}
+        pq.write_table(pa.Table.from_arrays(columns, schema=schema), path, row_group_size=V1_ROW_GROUP, compression=codecs,
+                       use_dictionary=["dataset", "scene", "sequence", "split"], use_byte_stream_split=["points.list.element.list.element"])
         paths.append(path)
     manifest_path = Path(root) / dataset / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"format_version": 1, "dataset": dataset, "scenes": {}}

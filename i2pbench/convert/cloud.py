@@ -3,17 +3,46 @@ with colour averaging, frustum crops and the seeded cap on the number of points.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from ..geometry import backproject, invert, pixel_index, project, seed_for, transform
+from ..geometry import invert, pixel_index, project, seed_for
 from .config import PrepareConfig
 
 
-def frame_cloud(frame, max_depth: float) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame points (float32) and colours (uint8) of a LoadedFrame's valid depth pixels."""
-    points, uv = backproject(frame.frame.depth_m, frame.frame.K, max_depth)
-    cols, rows = uv[:, 0].astype(np.int64), uv[:, 1].astype(np.int64)
-    return points, frame.frame.image[rows, cols]
+@functools.lru_cache(maxsize=8)
+def _pixel_offsets(cx: float, cy: float, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """u - cx and v - cy of every pixel (flat, row-major, float64)."""
+    rows, cols = np.indices((height, width)).reshape(2, -1)
+    return cols - cx, rows - cy
+
+
+def frame_cloud(frame, max_depth: float, T: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Points (float32, in the camera frame or moved by the 4x4 `T`) and colours (uint8) of a LoadedFrame's
+    valid depth pixels in row-major pixel order: the values of `geometry.backproject` followed by
+    `geometry.transform`, with the pixel offsets computed once per camera and no intermediate copies."""
+    depth, K = frame.frame.depth_m, frame.frame.K
+    valid = depth > 0
+    valid &= depth < max_depth  # also drops NaN; +inf fails it too
+    flat = np.flatnonzero(valid)
+    z = depth.reshape(-1)[flat].astype(np.float64)
+    du, dv = _pixel_offsets(float(K[0, 2]), float(K[1, 2]), *depth.shape)
+    camera = [(du[flat] * z / K[0, 0]).astype(np.float32), (dv[flat] * z / K[1, 1]).astype(np.float32), z.astype(np.float32)]
+    points = np.empty((len(flat), 3), np.float32)
+    if T is None:
+        for k in range(3):
+            points[:, k] = camera[k]
+    else:
+        x, y, z = (c.astype(np.float64) for c in camera)
+        row = np.empty(len(flat))
+        for k in range(3):
+            np.multiply(x, T[k, 0], out=row)
+            row += T[k, 1] * y
+            row += T[k, 2] * z
+            row += T[k, 3]
+            points[:, k] = row
+    return points, frame.frame.image.reshape(-1, 3)[flat]
 
 
 class VoxelGrid:
@@ -23,7 +52,10 @@ class VoxelGrid:
     Voxels are cells of a grid anchored at the origin of the points' frame, so frames added one at
     a time give exactly the result of downsampling their union at once (Open3D's voxel_down_sample
     anchors its grid at each cloud's minimum, so per-frame results could not be merged exactly)
-    while only per-voxel sums are kept in memory.
+    while only per-voxel sums are kept in memory. Per frame: one hash of the voxel keys
+    (`pandas.factorize`) and one `np.bincount` per coordinate and colour channel over contiguous
+    float64 weights; sums are float64, so colour sums are exact and voxels come in the order of their
+    first point.
     """
 
     HALF_RANGE = 1 << 20  # voxel indices per axis: +-2^20 (+-15.7 km at 1.5 cm)
@@ -31,26 +63,37 @@ class VoxelGrid:
     def __init__(self, voxel: float):
         self.voxel = float(voxel)
         self._keys: list[np.ndarray] = []
-        self._sums: list[np.ndarray] = []
+        self._sums: list[np.ndarray] = []  # per added chunk: 7 x voxels (x, y, z, r, g, b sums and counts)
 
-    def _reduce(self, keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def _reduce(keys: np.ndarray, columns) -> tuple[np.ndarray, np.ndarray]:
+        """Unique keys in order of first occurrence, and per key the sums of each column (plus a count
+        row when `columns` has 6 rows)."""
         import pandas as pd
 
         inverse, unique = pd.factorize(keys)  # hashing: twice as fast as np.unique's sort
-        sums = np.stack([np.bincount(inverse, values[:, k], len(unique)) for k in range(values.shape[1])], axis=1)
+        sums = np.empty((7, len(unique)))
+        for k, column in enumerate(columns):
+            sums[k] = np.bincount(inverse, np.ascontiguousarray(column, np.float64), len(unique))
+        if len(columns) == 6:
+            sums[6] = np.bincount(inverse, minlength=len(unique))
         return unique, sums
 
     def add(self, points: np.ndarray, colours: np.ndarray) -> None:
         """Accumulate points (Nx3, metres) and their colours (Nx3 uint8)."""
         if len(points) == 0:
             return
-        index = np.floor(np.asarray(points, np.float64) / self.voxel).astype(np.int64)
-        if np.abs(index).max() >= self.HALF_RANGE:
-            raise ValueError(f"points lie farther than {self.HALF_RANGE * self.voxel:.0f} m from the origin of their frame")
-        index += self.HALF_RANGE
-        keys = (index[:, 0] << 42) | (index[:, 1] << 21) | index[:, 2]
-        values = np.concatenate([points, colours, np.ones((len(points), 1))], axis=1, dtype=np.float64)
-        unique, sums = self._reduce(keys, values)
+        columns = [np.asarray(points[:, k], np.float64) for k in range(3)]
+        keys = np.zeros(len(points), np.int64)
+        cell = np.empty(len(points))
+        for column in columns:  # key = (ix << 42) | (iy << 21) | iz of the voxel indices offset by HALF_RANGE
+            np.divide(column, self.voxel, out=cell)
+            np.floor(cell, out=cell)
+            if max(-cell.min(), cell.max()) >= self.HALF_RANGE:
+                raise ValueError(f"points lie farther than {self.HALF_RANGE * self.voxel:.0f} m from the origin of their frame")
+            keys <<= 21
+            keys |= cell.astype(np.int64) + self.HALF_RANGE
+        unique, sums = self._reduce(keys, [*columns, *np.asarray(colours).T])
         self._keys.append(unique)
         self._sums.append(sums)
 
@@ -61,8 +104,8 @@ class VoxelGrid:
         if len(self._keys) == 1:
             sums = self._sums[0]
         else:
-            _, sums = self._reduce(np.concatenate(self._keys), np.concatenate(self._sums))
-        mean = sums[:, :6] / sums[:, 6:]
+            _, sums = self._reduce(np.concatenate(self._keys), np.concatenate(self._sums, axis=1))
+        mean = (sums[:6] / sums[6]).T
         return mean[:, :3].astype(np.float32), np.clip(np.round(mean[:, 3:]), 0, 255).astype(np.uint8)
 
 
@@ -99,9 +142,9 @@ def fuse_depth_frames(frames: list, anchor: int, config: PrepareConfig) -> tuple
     for frame in frames:
         if frame.frame.depth_m is None:
             continue
-        points, rgb = frame_cloud(frame, config.max_depth)
+        points, rgb = frame_cloud(frame, config.max_depth, T_anchor_world @ frame.frame.T_world_cam)
         raw += len(points)
-        grid.add(transform(T_anchor_world @ frame.frame.T_world_cam, points), rgb)
+        grid.add(points, rgb)
         fused.append(frame.ref.frame)
     points, rgb = grid.result()
     return points, rgb, {"fused_frames": fused, "raw_points": int(raw)}
