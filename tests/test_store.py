@@ -309,3 +309,29 @@ def test_filters(tmp_path):
     assert [s.sample_id for s in SampleReader(tmp_path, splits="train")] == ["toy/room/seq-01/0"]
     assert len(SampleReader(tmp_path, scenes="hall")) == 1
     assert [s.frame for s in SampleReader(tmp_path, sample_ids=["toy/room/seq-01/1", "toy/hall/seq-01/0"])] == [0, 1]
+
+
+def test_commands_on_both_versions_and_migrate_command(tmp_path):
+    from typer.testing import CliRunner
+
+    from i2pbench.cli import app
+
+    runner = CliRunner()
+    old = fragment(2)
+    write_v1_scene(tmp_path, "toy", "room", old)
+    write(tmp_path, [toy_sample(3, frame=3, scene="hall")], scene="hall")
+    checked = runner.invoke(app, ["validate", str(tmp_path)])
+    assert checked.exit_code == 0 and "2 parts, 3 samples" in checked.output, checked.output
+    table = runner.invoke(app, ["inspect", str(tmp_path)])
+    assert table.exit_code == 0 and "| toy       | hall    | test    |         1 |" in table.output and "| room    | test    |         2 |" in table.output, table.output
+    for sid in ("toy/room/seq-01/1", "toy/hall/seq-01/3"):
+        shown = runner.invoke(app, ["show", str(tmp_path), sid, "--out", str(tmp_path / "s.png")])
+        assert shown.exit_code == 0 and (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+    bad = runner.invoke(app, ["migrate", str(tmp_path), "--image-encoding", "webp"])
+    assert bad.exit_code == 2 and "image encoding must be one of" in bad.output
+    done = runner.invoke(app, ["migrate", str(tmp_path), "--image-encoding", "png"])
+    assert done.exit_code == 0 and "migrated 1 scenes (2 samples" in done.output and "1 already in format_version 2" in done.output, done.output
+    assert_same_samples(old, read_samples(tmp_path, scenes="room"))
+    part = tmp_path / "toy" / "room" / "part-00000.parquet"
+    assert json.loads(pq.read_schema(part).metadata[METADATA_KEY])["media"]["image"] == "png"
+    assert runner.invoke(app, ["validate", str(tmp_path)]).exit_code == 0

@@ -30,6 +30,8 @@ def main(
     strict: bool = typer.Option(False, help="Stop at the first bad frame; its scene is not written."),
     overwrite: bool = typer.Option(False, help="Redo scenes already prepared (and allow changed parameters)."),
     segmenter: Optional[str] = typer.Option(None, help="Fill seg2d/seg3d/edges with this segmenter (i2pbench.segment)."),
+    image_encoding: str = typer.Option(DEFAULTS.image_encoding, help="Stored image: png, source (the raw file's bytes where exact), raw, raw-lz4, raw-zstd."),
+    depth_encoding: str = typer.Option(DEFAULTS.depth_encoding, help="Stored depth and seg2d maps: same choices."),
     cloud: Optional[str] = typer.Option(None, help="rgbdv2: fuse (default) or scene-ply (crop pc/XX.ply to the frusta)."),
     fuse_scans: Optional[int] = typer.Option(None, help="kitti: LiDAR scans fused on each side of the image's frame (default 5)."),
     fov_margin: Optional[float] = typer.Option(None, help="kitti: pixels the kept view extends past the stored image (default 40)."),
@@ -53,7 +55,8 @@ def main(
     try:
         config = PrepareConfig.from_dict(
             dict(pairing=pairing, fragment_frames=fragment_frames, stride=stride, voxel=voxel, max_points=max_points,
-                 min_overlap=min_overlap, max_depth=max_depth, seed=seed, workers=workers, strict=strict, segmenter=segmenter)
+                 min_overlap=min_overlap, max_depth=max_depth, seed=seed, workers=workers, strict=strict, segmenter=segmenter,
+                 image_encoding=image_encoding, depth_encoding=depth_encoding)
         )
         named = dict(cloud=cloud, fuse_scans=fuse_scans, fov_margin=fov_margin, camera=camera,
                      max_depth_scale=max_depth_scale, depth_scale=depth_scale)

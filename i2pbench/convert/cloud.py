@@ -19,30 +19,30 @@ def _pixel_offsets(cx: float, cy: float, height: int, width: int) -> tuple[np.nd
 
 
 def frame_cloud(frame, max_depth: float, T: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Points (float32, in the camera frame or moved by the 4x4 `T`) and colours (uint8) of a LoadedFrame's
-    valid depth pixels in row-major pixel order: the values of `geometry.backproject` followed by
-    `geometry.transform`, with the pixel offsets computed once per camera and no intermediate copies."""
+    """Points (Nx3 float32, in the camera frame or moved by the 4x4 `T`) and colours (uint8) of a
+    LoadedFrame's valid depth pixels in row-major pixel order: the very values of `geometry.backproject`
+    followed by `geometry.transform`, with the pixel offsets computed once per camera and the
+    coordinates kept as contiguous columns (the points are a transposed 3xN array)."""
     depth, K = frame.frame.depth_m, frame.frame.K
     valid = depth > 0
     valid &= depth < max_depth  # also drops NaN; +inf fails it too
     flat = np.flatnonzero(valid)
     z = depth.reshape(-1)[flat].astype(np.float64)
     du, dv = _pixel_offsets(float(K[0, 2]), float(K[1, 2]), *depth.shape)
-    camera = [(du[flat] * z / K[0, 0]).astype(np.float32), (dv[flat] * z / K[1, 1]).astype(np.float32), z.astype(np.float32)]
-    points = np.empty((len(flat), 3), np.float32)
+    camera = np.empty((3, len(flat)), np.float32)
+    camera[0], camera[1], camera[2] = du[flat] * z / K[0, 0], dv[flat] * z / K[1, 1], z
+    colours = np.take(frame.frame.image.reshape(-1, 3), flat, axis=0)
     if T is None:
-        for k in range(3):
-            points[:, k] = camera[k]
-    else:
-        x, y, z = (c.astype(np.float64) for c in camera)
-        row = np.empty(len(flat))
-        for k in range(3):
-            np.multiply(x, T[k, 0], out=row)
-            row += T[k, 1] * y
-            row += T[k, 2] * z
-            row += T[k, 3]
-            points[:, k] = row
-    return points, frame.frame.image.reshape(-1, 3)[flat]
+        return camera.T, colours
+    columns, moved = camera.astype(np.float64), np.empty_like(camera)
+    row, term = np.empty(len(flat)), np.empty(len(flat))
+    for k in range(3):  # R x + t row by row, in the order `geometry.transform` adds them
+        np.multiply(columns[0], T[k, 0], out=row)
+        for j in (1, 2):
+            row += np.multiply(columns[j], T[k, j], out=term)
+        row += T[k, 3]
+        moved[k] = row
+    return moved.T, colours
 
 
 class VoxelGrid:
