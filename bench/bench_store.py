@@ -39,11 +39,10 @@ V2_VARIANTS = {"v2 png": ("png", "png"), "v2 raw-zstd": ("raw-zstd", "raw-zstd")
 
 
 def real_frames(root: Path) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """(RGB image, uint16 depth, depth units per metre) of the real 640x480 colour+depth pairs."""
-    pairs = [(c, str(c).replace("color.jpg", "depth.png"), 1000.0) for c in sorted(root.glob("7scenes/**/*.color.jpg"))]
-    pairs += [(c, str(c).replace("-color.png", "-depth.png"), 10000.0) for c in sorted(root.glob("rgbd_scenes_v2/**/*-color.png"))]
-    pairs += [(c, str(c).replace("TUM_color", "TUM_depth"), 5000.0) for c in sorted(root.glob("tum_rgbd/**/TUM_color.png"))]
-    return [(imageio.read_rgb(c), imageio.read_gray16(d), s) for c, d, s in pairs]
+    """(RGB image, uint16 depth, depth units per metre) of the real 640x480 colour+depth pairs
+    (7-Scenes stairs, RGB-D Scenes v2 scene_01, TUM fr3)."""
+    scales = [1000.0 if "7scenes" in c else 10000.0 if "rgbd_scenes" in c else 5000.0 for c in _files(root, "colour")]
+    return [(imageio.read_rgb(c), imageio.read_gray16(d), s) for c, d, s in zip(_files(root, "colour"), _files(root, "depth"), scales)]
 
 
 def make_samples(n: int, points: int, fragment: int, real: Path | None) -> list[Sample]:
@@ -147,6 +146,48 @@ def bench(samples: list[Sample], rounds: int, label: str) -> list[list]:
     return rows
 
 
+def media_table(root: Path, rounds: int) -> list[list]:
+    """Per medium of the real files: stored size (share of the raw pixels) and decode time of one image
+    read from a one-row Parquet row group, for each media encoding (the measurement behind the default)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from i2pbench.format import MEDIA_ENCODINGS
+
+    frames = real_frames(root)
+    colour = list(zip((f[0] for f in frames), _files(root, "colour")))
+    kinds = {
+        "colour from PNG (RGB-D v2, TUM)": [(a, c) for a, c in colour if c.endswith(".png")],
+        "colour from JPEG (7-Scenes)": [(a, c) for a, c in colour if c.endswith(".jpg")],
+        "depth (all three)": [(f[1], d) for f, d in zip(frames, _files(root, "depth"))],
+    }
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, arrays in kinds.items():
+            raw = sum(a.nbytes for a, _ in arrays)
+            for encoding, codec in MEDIA_ENCODINGS.items():
+                blobs = [imageio.encode_media(a, encoding, Path(path).read_bytes()) for a, path in arrays]
+                path = Path(tmp) / f"{encoding}.parquet"
+                pq.write_table(pa.table({"m": pa.array(blobs, pa.binary())}), path, compression=codec, row_group_size=1, use_dictionary=False, write_statistics=False)
+                handle, best = pq.ParquetFile(path), float("inf")
+                for _ in range(rounds):
+                    start = time.perf_counter()
+                    for g, (a, _) in enumerate(arrays):
+                        value = handle.read_row_group(g).column(0).chunk(0)[0].as_buffer()
+                        assert np.array_equal(imageio.decode_media(value, encoding, a.shape, a.dtype), imageio.decode_media(blobs[g], encoding, a.shape, a.dtype))
+                    best = min(best, (time.perf_counter() - start) / len(arrays))
+                rows.append([kind, encoding, path.stat().st_size / raw, 1000 * best])
+    return rows
+
+
+def _files(root: Path, kind: str) -> list[str]:
+    """The real files behind `real_frames`, colour or depth, in the same order."""
+    colour = [*sorted(root.glob("7scenes/**/*.color.jpg")), *sorted(root.glob("rgbd_scenes_v2/**/*-color.png")), *sorted(root.glob("tum_rgbd/**/TUM_color.png"))]
+    if kind == "colour":
+        return [str(c) for c in colour]
+    return [str(c).replace("color.jpg", "depth.png").replace("-color.png", "-depth.png").replace("TUM_color", "TUM_depth") for c in colour]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=40)
@@ -161,6 +202,9 @@ def main() -> None:
     headers = ["images", "store", "ms/sample seq", "ms/sample random", "x files (seq)", "random/seq speed", "kB/sample"]
     print(f"{args.samples} samples of 640x480 image + depth + {args.points} points, {args.fragment} samples per cloud, best of {args.rounds} interleaved rounds")
     print(tabulate(rows, headers=headers, floatfmt=".2f"))
+    if args.real.is_dir():
+        print("\nMedia encodings on the real files (size as a share of the raw pixels; decode = read + decode one image):")
+        print(tabulate(media_table(args.real, args.rounds), headers=["medium", "encoding", "size / raw", "ms decode"], floatfmt=".3f"))
 
 
 if __name__ == "__main__":
