@@ -69,6 +69,51 @@ def plain_fragment_clouds(raw: Path, fragment_frames: int, voxel: float) -> tupl
     return frames, clouds
 
 
+class TreeCPU:
+    """CPU seconds used by this process and its descendants (the forkserver's workers included) while
+    the context is open: a thread samples /proc every 0.1 s and keeps each process's last utime+stime."""
+
+    def __enter__(self) -> TreeCPU:
+        import threading
+
+        self._tick = os.sysconf("SC_CLK_TCK")
+        self._start = self._sample()
+        self._last: dict[int, float] = dict(self._start)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self) -> dict[int, float]:
+        stats, parents = {}, {}
+        for entry in os.listdir("/proc"):
+            if entry.isdigit():
+                try:
+                    fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+                except OSError:
+                    continue
+                parents[int(entry)] = int(fields[1])
+                stats[int(entry)] = (int(fields[11]) + int(fields[12])) / self._tick
+        mine, me = {}, os.getpid()
+        for pid in stats:
+            p = pid
+            while p > 1 and p != me:
+                p = parents.get(p, 0)
+            if p == me:
+                mine[pid] = stats[pid]
+        return mine
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.1):
+            self._last.update(self._sample())
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._last.update(self._sample())
+        self.seconds = sum(cpu - self._start.get(pid, 0.0) for pid, cpu in self._last.items())
+
+
 def _busy(_: int) -> float:
     start = time.perf_counter()
     sum(range(5_000_000))
@@ -92,13 +137,16 @@ VARIANTS = {  # name: (workers, image encoding, depth encoding)
 }
 
 
-def run_prepare(raw: Path, fragment_frames: int, workers: int, image: str | None, depth: str | None) -> tuple[float, Path, object]:
+def run_prepare(raw: Path, fragment_frames: int, workers: int, image: str | None, depth: str | None) -> tuple[float, float, Path, object]:
+    """Wall seconds, CPU seconds (all processes), output folder and summary of one prepare."""
     out = Path(tempfile.mkdtemp(prefix="i2p-bench-out-"))
     media = {k: v for k, v in (("image_encoding", image), ("depth_encoding", depth)) if v is not None}
     config = PrepareConfig(fragment_frames=fragment_frames, workers=workers, min_overlap=0.0, **media)
-    start = time.perf_counter()
-    summary = prepare(get_converter("7scenes")(raw), out, config, progress=False)
-    return time.perf_counter() - start, out, summary
+    with TreeCPU() as cpu:
+        start = time.perf_counter()
+        summary = prepare(get_converter("7scenes")(raw), out, config, progress=False)
+        wall = time.perf_counter() - start
+    return wall, cpu.seconds, out, summary
 
 
 def profile_prepare(raw: Path, fragment_frames: int, top: int = 25) -> None:
@@ -106,7 +154,7 @@ def profile_prepare(raw: Path, fragment_frames: int, top: int = 25) -> None:
     profiler = cProfile.Profile()
     with threadpool_limits(1):
         profiler.enable()
-        _, out, _ = run_prepare(raw, fragment_frames, 1, None, None)
+        _, _, out, _ = run_prepare(raw, fragment_frames, 1, None, None)
         profiler.disable()
     shutil.rmtree(out)
     pstats.Stats(profiler).sort_stats("tottime").print_stats(top)
@@ -128,28 +176,34 @@ def main() -> None:
             synthesize(raw, "7scenes", scenes=1, frames=args.frames, seed=0, overwrite=raw.exists())
     load_before = os.getloadavg()[0]
     times: dict[str, list[float]] = {"plain": [], **{name: [] for name in VARIANTS}}
+    cpus: dict[str, list[float]] = {name: [] for name in times}
     written, samples, base_clouds = {}, {}, None
     for _ in range(args.rounds):
-        with threadpool_limits(1):  # same BLAS setting as the pipeline's workers
+        with threadpool_limits(1), TreeCPU() as cpu:  # same BLAS setting as the pipeline's workers
             start = time.perf_counter()
             n_frames, base_clouds = plain_fragment_clouds(raw, args.fragment_frames, 0.015)
             times["plain"].append(time.perf_counter() - start)
+        cpus["plain"].append(cpu.seconds)
         for name, variant in VARIANTS.items():
-            seconds, out, summary = run_prepare(raw, args.fragment_frames, *variant)
+            seconds, cpu_seconds, out, summary = run_prepare(raw, args.fragment_frames, *variant)
             times[name].append(seconds)
+            cpus[name].append(cpu_seconds)
             written[name] = (sum(p.stat().st_size for p in out.rglob("*.parquet")), summary.n_samples)
             if name not in samples:
                 samples[name] = {s.sample_id: s for s in SampleReader(out)}
             shutil.rmtree(out)
-    base = min(times["plain"])
-    rows = [["plain numpy + Open3D script (writes nothing)", n_frames, base, n_frames / base, 1.0, "", ""]]
+    base, base_cpu = min(times["plain"]), min(cpus["plain"])
+    rows = [["plain numpy + Open3D script (writes nothing)", n_frames, base, n_frames / base, 1.0, 1000 * base_cpu / n_frames, 1.0, "", ""]]
     for name in VARIANTS:
-        best = min(times[name])
+        best, cpu = min(times[name]), min(cpus[name])
         size, n = written[name]
-        rows.append([name, n_frames, best, n_frames / best, base / best, f"{size / 1e6:.1f}", f"{size / n / 1e3:.0f}"])
-    print(tabulate(rows, headers=["run", "frames", "best wall s", "frames/s", "x plain", "MB written", "kB per sample"], floatfmt=".2f"))
+        rows.append([name, n_frames, best, n_frames / best, base / best, 1000 * cpu / n_frames, base_cpu / cpu, f"{size / 1e6:.1f}", f"{size / n / 1e3:.0f}"])
+    headers = ["run", "frames", "best wall s", "frames/s", "x plain (wall)", "CPU ms/frame", "x plain (CPU)", "MB written", "kB/sample"]
+    print(tabulate(rows, headers=headers, floatfmt=".2f"))
     print(f"{args.rounds} interleaved rounds; {os.cpu_count()} CPUs; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
           f"two busy processes got {parallel_capacity():.2f} CPUs' worth (2.00 = two free cores)")
+    print("CPU ms/frame: all processes of the run (workers and the writing process); with W workers on W free cores the wall "
+          "time approaches CPU / W, so 'x plain (CPU)' >= 1 at 2 workers means >= 2x the plain script's frames/s there")
     # Both downsample the same union of points; the grids differ (origin 0 vs the cloud's minimum).
     anchors = sorted((s for s in samples["prepare v2, 1 worker"].values() if s.frame == s.source["anchor_frame"]), key=lambda s: (s.sequence, s.frame))
     gaps = [np.median(cKDTree(c).query(s.points)[0]) for s, c in zip(anchors, base_clouds)]

@@ -36,7 +36,6 @@ log = logging.getLogger(__name__)
 MANIFEST = "manifest.json"
 SAMPLE_ROW_GROUP = 1  # one sample per row group: reading one sample reads nothing else
 BATCH_ROWS = 16  # samples turned into one Arrow table before they are written
-DICTIONARY_COLUMNS = ("dataset", "scene", "sequence", "split", "cloud_id")
 STATISTICS_COLUMNS = ("sample_id", "dataset", "scene", "sequence", "frame", "split", "cloud_id")  # min/max of media blobs help no one
 # Byte-stream-split makes float columns both smaller and faster to decode than plain encoding; colours
 # and segment ids have few distinct values, so dictionary encoding stores them in a byte or less.
@@ -195,7 +194,7 @@ class PartWriter:
         self.metadata = {**metadata, "table": "samples"}
         self.media = MediaEncoding(**{k: metadata["media"][k] for k in ("image", "depth")})
         codecs = sample_compression(self.media)
-        options = dict(compression=codecs, use_dictionary=list(DICTIONARY_COLUMNS), write_statistics=list(STATISTICS_COLUMNS))
+        options = dict(compression=codecs, use_dictionary=False, write_statistics=list(STATISTICS_COLUMNS))  # no dictionary in one-row groups
         self.files = _TableFiles(scene_dir, "part", options, part_bytes or PART_BYTES)
         self.clouds = clouds
         self._rows: list[dict[str, Any]] = []

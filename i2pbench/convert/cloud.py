@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+import pandas as pd  # imported here, not on first use: the workers' forkserver preloads this module
 
 from ..geometry import invert, pixel_index, project, seed_for
 from .config import PrepareConfig
@@ -69,8 +70,6 @@ class VoxelGrid:
     def _reduce(keys: np.ndarray, columns) -> tuple[np.ndarray, np.ndarray]:
         """Unique keys in order of first occurrence, and per key the sums of each column (plus a count
         row when `columns` has 6 rows)."""
-        import pandas as pd
-
         inverse, unique = pd.factorize(keys)  # hashing: twice as fast as np.unique's sort
         sums = np.empty((7, len(unique)))
         for k, column in enumerate(columns):
