@@ -262,6 +262,12 @@ def test_segment_command_rewrites_parts_in_place_with_fresh_hashes(tmp_path):
     assert after["scenes"]["room"]["segmentation"]["segmenter"] == "slic"
     samples = read_samples(tmp_path)
     assert len(samples) == 3 and not list((tmp_path / "toy" / "room").glob(".*"))
+    # The clouds with their new seg3d went to a new cloud table; the old one, now unused, is gone.
+    files = sorted(p.name for p in (tmp_path / "toy" / "room").iterdir())
+    assert files == ["clouds-00001.parquet", "part-00000.parquet"] and sorted(after["scenes"]["room"]["files"]) == [f"room/{f}" for f in files]
+    from i2pbench.validate import validate_data
+
+    assert validate_data(tmp_path).ok
     for sample, k in zip(samples, range(3)):
         original = toy_sample(k, frame=k)
         assert np.array_equal(sample.points, original.points) and np.array_equal(sample.image, original.image)
