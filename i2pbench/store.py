@@ -200,9 +200,6 @@ class PartWriter:
         self._rows: list[dict[str, Any]] = []
         self.count = 0
 
-    def add(self, sample: Sample) -> None:
-        self.add_rows(samples_to_rows([sample], self.media))
-
     def add_rows(self, rows: Sequence[dict[str, Any]]) -> None:
         """Queue samples already encoded by `sample.samples_to_rows` (e.g. in a worker process) with this
         writer's media encoding."""
