@@ -42,16 +42,18 @@ def nested_list(arrays: Sequence[np.ndarray | None], type_: pa.DataType) -> pa.A
     return pa.ListArray.from_arrays(_offsets(lengths), values, type=type_, mask=None if mask is None else pa.compute.invert(mask))
 
 
-def binary_column(values: Sequence[bytes | None]) -> pa.ChunkedArray:
-    """A binary column over the given bytes without copying them: one single-row chunk per value (a
-    Parquet writer with one row per row group cuts the column there anyway)."""
+def binary_column(values: Sequence[object | None]) -> pa.ChunkedArray:
+    """A binary column over the given bytes-like values (bytes, C-contiguous numpy arrays) without copying
+    them: one single-row chunk per value (a Parquet writer with one row per row group cuts the column
+    there anyway)."""
     chunks = []
     for value in values:
         if value is None:
             chunks.append(pa.nulls(1, pa.binary()))
         else:
-            offsets = pa.py_buffer(np.array([0, len(value)], np.int32))
-            chunks.append(pa.Array.from_buffers(pa.binary(), 1, [None, offsets, pa.py_buffer(value)]))
+            data = pa.py_buffer(value)
+            offsets = pa.py_buffer(np.array([0, data.size], np.int32))
+            chunks.append(pa.Array.from_buffers(pa.binary(), 1, [None, offsets, data]))
     return pa.chunked_array(chunks, pa.binary())
 
 

@@ -1,8 +1,8 @@
 """The I2P sample format: the Parquet schemas of both versions, the media encodings and the conventions.
 
 format_version 2 (written): per scene, sample tables `part-NNNNN.parquet` (one row per image sample, one
-row group per sample) and cloud tables `clouds-NNNNN.parquet` (one row per cloud point, one row group per
-cloud); a sample names its cloud by `cloud_id`, so a fragment's cloud is stored once however many images
+row group per sample) and cloud tables `clouds-NNNNN.parquet` (one row per cloud, its arrays as
+fixed-width little-endian buffers, one row group per cloud); a sample names its cloud by `cloud_id`, so a fragment's cloud is stored once however many images
 are paired with it. format_version 1 (read, and migrated by `i2pbench migrate`): one table whose rows
 hold their cloud as nested lists. Column names and types are a public contract; see docs/format.md.
 """
@@ -13,6 +13,7 @@ import functools
 import io
 from dataclasses import dataclass
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -71,15 +72,13 @@ SAMPLE_SCHEMA = pa.schema([*_IDS, ("cloud_id", pa.string()), *_GT, ("edges", pa.
 CLOUD_SCHEMA = pa.schema(
     [
         ("cloud_id", pa.string()),
-        ("x", pa.float32()),
-        ("y", pa.float32()),
-        ("z", pa.float32()),
-        ("r", pa.uint8()),
-        ("g", pa.uint8()),
-        ("b", pa.uint8()),
-        ("seg3d", pa.int32()),
+        ("n_points", pa.int32()),
+        ("points", pa.binary()),  # N x 3 float32, little-endian, C order (x0 y0 z0 x1 ...)
+        ("colors", pa.binary()),  # N x 3 uint8 RGB
+        ("seg3d", pa.binary()),  # N int32 little-endian, or null
     ]
 )
+CLOUD_ARRAYS = {"points": ((3,), np.dtype("<f4")), "colors": ((3,), np.dtype("u1")), "seg3d": ((), np.dtype("<i4"))}
 SCHEMAS = {1: SAMPLE_SCHEMA_V1, 2: SAMPLE_SCHEMA}
 
 MEDIA_COLUMNS = ("image", "depth", "seg2d")

@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 
 from . import imageio
 from .arrow_codec import split_fixed, split_list, split_struct_list
-from .format import CLOUD_GLOB, CLOUD_SCHEMA, ENCODED_MEDIA, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, PNG_MEDIA, READABLE_VERSIONS, SCHEMAS
+from .format import CLOUD_ARRAYS, CLOUD_GLOB, CLOUD_SCHEMA, ENCODED_MEDIA, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, PNG_MEDIA, READABLE_VERSIONS, SCHEMAS
 from .sample import EDGE_DTYPE, Sample
 
 Cloud = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # points Nx3 float32, colours Nx3 uint8, seg3d
@@ -133,6 +133,8 @@ class CloudIndex:
             table = self.files[path].read_row_groups(groups)
         except (OSError, pa.ArrowException) as exc:
             raise FormatError(f"{path}: cloud {cloud_id} is unreadable ({exc})") from None
+        if table.num_rows != 1:
+            raise FormatError(f"{path}: cloud {cloud_id} has {table.num_rows} rows, not one")
         try:
             cloud = _cloud_arrays(table)
         except FormatError as exc:
@@ -144,20 +146,17 @@ class CloudIndex:
 
 
 def _cloud_arrays(table: pa.Table) -> Cloud:
-    n = table.num_rows
-    points, colors = np.empty((n, 3), np.float32), np.empty((n, 3), np.uint8)
-    for k, name in enumerate("xyz"):
-        points[:, k] = table[name].to_numpy()
-    for k, name in enumerate("rgb"):
-        colors[:, k] = table[name].to_numpy()
-    seg = table["seg3d"]
-    if 0 < seg.null_count < n:
-        raise FormatError(f"{seg.null_count} of {n} seg3d ids are null (all or none may be)")
-    seg3d = None if seg.null_count == n else seg.to_numpy()
-    for array in (points, colors, seg3d):
-        if array is not None:
-            array.flags.writeable = False
-    return points, colors, seg3d
+    """The read-only arrays of a one-row cloud table, straight on its buffers (no copy)."""
+    n = table["n_points"][0].as_py()
+    arrays = []
+    for name, (shape, dtype) in CLOUD_ARRAYS.items():
+        values = _values(table[name])[0]
+        if values is None and name != "seg3d":
+            raise FormatError(f"{name} is null")
+        if values is not None and len(values) != n * int(np.prod(shape)) * dtype.itemsize:
+            raise FormatError(f"{name} holds {len(values)} bytes, not the {n} x {dtype.name} x {shape or 1} of n_points")
+        arrays.append(None if values is None else np.frombuffer(values, dtype).reshape((n, *shape)))
+    return tuple(arrays)
 
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None
@@ -392,10 +391,10 @@ class SampleReader:
         """One sample from a known part and row group (in format_version 2 the group holds only it)."""
         reader = self.part(part)
         table = reader.read_groups([row_group])
-        table = table.filter(pc.equal(table["sample_id"], sample_id))
-        if table.num_rows != 1:
+        ids = table["sample_id"].to_pylist()
+        if sample_id not in ids:
             raise FormatError(f"{part}: sample {sample_id} not found in row group {row_group}")
-        return reader.decode(table)[0]
+        return reader.decode(table.slice(ids.index(sample_id), 1))[0]  # a slice: no copy of the media
 
     def get(self, sample_id: str) -> Sample:
         """One sample by id; raises KeyError naming it when absent."""

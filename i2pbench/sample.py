@@ -91,12 +91,10 @@ class CloudRow:
 
 
 def cloud_row(sample: Sample) -> CloudRow:
-    """The cloud of a sample, checked (non-empty, one colour and seg3d id per point) and named by its digest."""
+    """The cloud of a sample, checked (one colour and seg3d id per point) and named by its digest."""
     points = np.ascontiguousarray(sample.points, np.float32).reshape(-1, 3)
     colors = np.ascontiguousarray(sample.colors, np.uint8)
     n = len(points)
-    if n == 0:
-        raise ValueError(f"{sample.sample_id}: the cloud is empty")
     if colors.shape != (n, 3):
         raise ValueError(f"{sample.sample_id}: colors {colors.shape} for {n} points")
     seg3d = None if sample.seg3d is None else np.ascontiguousarray(sample.seg3d, np.int32)

@@ -2,7 +2,7 @@
 manifest per dataset.
 
 Layout: `DATA/<dataset>/<scene>/part-NNNNN.parquet` (samples, one row group each),
-`DATA/<dataset>/<scene>/clouds-NNNNN.parquet` (clouds, one row per point, one row group per cloud) and
+`DATA/<dataset>/<scene>/clouds-NNNNN.parquet` (clouds, one row and one row group each) and
 `DATA/<dataset>/manifest.json`. A scene is written to temporary files and renamed into place only when
 complete, so an interrupted run leaves no partial file; a scene listed in the manifest with the same
 parameters is skipped on a rerun unless `overwrite` is set. `rewrite_scene` replaces the samples of
@@ -23,12 +23,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
 from .arrow_codec import binary_column, fixed_list, nested_list
-from .format import CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
+from .format import CLOUD_ARRAYS, CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
 from .sample import CloudRow, Sample, samples_to_rows
 
 log = logging.getLogger(__name__)
@@ -37,9 +38,8 @@ MANIFEST = "manifest.json"
 SAMPLE_ROW_GROUP = 1  # one sample per row group: reading one sample reads nothing else
 BATCH_ROWS = 16  # samples turned into one Arrow table before they are written
 STATISTICS_COLUMNS = ("sample_id", "dataset", "scene", "sequence", "frame", "split", "cloud_id")  # min/max of media blobs help no one
-# Byte-stream-split makes float columns both smaller and faster to decode than plain encoding; colours
-# and segment ids have few distinct values, so dictionary encoding stores them in a byte or less.
-CLOUD_OPTIONS = dict(compression="LZ4", use_dictionary=["cloud_id", "r", "g", "b", "seg3d"], use_byte_stream_split=["x", "y", "z"])
+# Cloud buffers decode with LZ4 at memory speed (zstd: ~10 % smaller, 2.5x slower to read).
+CLOUD_OPTIONS = dict(compression="LZ4", use_dictionary=False, write_statistics=["cloud_id", "n_points"])
 PART_BYTES = 256 * 1024 * 1024
 
 
@@ -62,13 +62,12 @@ def rows_to_table(rows: Sequence[dict[str, Any]], schema: pa.Schema, metadata: d
 
 
 def cloud_table(cloud: CloudRow, metadata: dict[str, Any]) -> pa.Table:
-    """The cloud table rows of one cloud: one per point."""
-    n = len(cloud)
-    seg3d = pa.nulls(n, pa.int32()) if cloud.seg3d is None else pa.array(cloud.seg3d)
-    columns = [pa.repeat(pa.scalar(cloud.cloud_id), n)]
-    columns += [pa.array(cloud.points[:, k]) for k in range(3)] + [pa.array(cloud.colors[:, k]) for k in range(3)] + [seg3d]
+    """The cloud table row of one cloud: its arrays as little-endian buffers (not copied)."""
+    arrays = {name: getattr(cloud, name) for name in CLOUD_ARRAYS}
+    columns = [pa.array([cloud.cloud_id]), pa.array([len(cloud)], pa.int32())]
+    columns += [binary_column([None if a is None else np.ascontiguousarray(a, CLOUD_ARRAYS[n][1])]) for n, a in arrays.items()]
     schema = CLOUD_SCHEMA.with_metadata({METADATA_KEY: json.dumps(metadata, sort_keys=True).encode()})
-    return pa.Table.from_arrays(columns, schema=schema)
+    return pa.table(columns, schema=schema)
 
 
 def file_metadata(converter: str, converter_version: str, parameters: dict[str, Any], media: MediaEncoding) -> dict[str, Any]:
@@ -183,7 +182,7 @@ class CloudWriter:
         if cloud.cloud_id in self.ids:
             return
         self.ids.add(cloud.cloud_id)
-        self.files.write(cloud_table(cloud, self.metadata), row_group_size=len(cloud))
+        self.files.write(cloud_table(cloud, self.metadata), row_group_size=1)
 
 
 class PartWriter:

@@ -170,8 +170,8 @@ def test_sevenscenes_samples_splits_and_gt(raw7, out7):
     # format_version 2: each sequence is one 4-frame fragment whose cloud is stored once for its 4 images.
     import pyarrow.parquet as pq
 
-    clouds = pq.ParquetFile(out7 / "7scenes" / "room" / "clouds-00000.parquet")
-    assert clouds.num_row_groups == 2 and clouds.metadata.num_rows == sum(len(x.points) for x in samples if x.frame == 0)
+    clouds = pq.read_table(out7 / "7scenes" / "room" / "clouds-00000.parquet", columns=["n_points"])
+    assert sorted(clouds["n_points"].to_pylist()) == sorted(len(x.points) for x in samples if x.frame == 0)
     # Voxel grid: no two points closer than the voxel size would allow after averaging.
     nn = cKDTree(s.points).query(s.points, k=2)[0][:, 1]
     assert np.percentile(nn, 5) > 0.003

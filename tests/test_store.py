@@ -122,8 +122,9 @@ def test_layout_schemas_and_a_shared_cloud_stored_once(tmp_path):
     assert [pq.ParquetFile(part).metadata.row_group(g).num_rows for g in range(4)] == [1, 1, 1, 1]
     cloud_ids = pq.read_table(part, columns=["cloud_id"])["cloud_id"].to_pylist()
     assert cloud_ids[0] == cloud_ids[1] == cloud_ids[2] != cloud_ids[3]
-    handle = pq.ParquetFile(clouds)
-    assert handle.num_row_groups == 2 and handle.metadata.num_rows == len(samples[0].points) + len(samples[3].points)
+    table = pq.read_table(clouds)
+    assert pq.ParquetFile(clouds).num_row_groups == 2 and table["n_points"].to_pylist() == [len(samples[0].points), len(samples[3].points)]
+    assert table["points"][0].as_py() == samples[0].points.astype("<f4").tobytes() and table["seg3d"].null_count == 2
     manifest = read_manifest(tmp_path / "toy")
     entry = manifest["scenes"]["room"]
     assert sorted(entry["files"]) == ["room/clouds-00000.parquet", "room/part-00000.parquet"] and entry["n_clouds"] == 2
@@ -141,11 +142,12 @@ def test_every_table_reads_with_pandas_and_the_runner_columns(tmp_path):
     write(tmp_path, samples)
     part, clouds = find_parts(tmp_path)[0], tmp_path / "toy" / "room" / "clouds-00000.parquet"
     assert pq.read_table(part, columns=["sample_id", "split"]).to_pydict() == {"sample_id": [s.sample_id for s in samples], "split": ["test", "test"]}
-    frame, points = pd.read_parquet(part), pd.read_parquet(clouds)
+    frame, cloud_rows = pd.read_parquet(part), pd.read_parquet(clouds)
     assert list(frame["frame"]) == [0, 1] and frame["image"].map(len).tolist() == [s.image.nbytes for s in samples]
-    first = points[points["cloud_id"] == frame["cloud_id"][0]]
-    np.testing.assert_array_equal(first[["x", "y", "z"]].to_numpy(), samples[0].points)
-    np.testing.assert_array_equal(first[["r", "g", "b"]].to_numpy(), samples[0].colors)
+    first = cloud_rows[cloud_rows["cloud_id"] == frame["cloud_id"][0]].iloc[0]
+    np.testing.assert_array_equal(np.frombuffer(first["points"], "<f4").reshape(-1, 3), samples[0].points)
+    np.testing.assert_array_equal(np.frombuffer(first["colors"], np.uint8).reshape(-1, 3), samples[0].colors)
+    assert first["n_points"] == len(samples[0].points) and first["seg3d"] is None
 
 
 def test_duckdb_joins_samples_with_their_clouds(tmp_path):
@@ -154,13 +156,13 @@ def test_duckdb_joins_samples_with_their_clouds(tmp_path):
     write(tmp_path, samples)
     scene = tmp_path / "toy" / "room"
     rows = duckdb.sql(
-        f"SELECT s.sample_id, count(*) AS n, avg(c.z) AS mean_z, max(c.seg3d) AS top FROM '{scene}/part-*.parquet' s "
-        f"JOIN '{scene}/clouds-*.parquet' c USING (cloud_id) GROUP BY s.sample_id, s.frame ORDER BY s.frame"
+        f"SELECT s.sample_id, c.n_points, octet_length(c.points), c.points, c.seg3d IS NULL FROM '{scene}/part-*.parquet' s "
+        f"JOIN '{scene}/clouds-*.parquet' c USING (cloud_id) ORDER BY s.frame"
     ).fetchall()
     assert [r[0] for r in rows] == [s.sample_id for s in samples]
-    for (sid, n, mean_z, top), s in zip(rows, samples):
-        assert n == len(s.points) and mean_z == pytest.approx(float(s.points[:, 2].astype(np.float64).mean()), rel=1e-9)
-        assert top == (None if s.seg3d is None else int(s.seg3d.max()))
+    for (sid, n, size, points, no_seg3d), s in zip(rows, samples):
+        assert n == len(s.points) and size == 12 * n and no_seg3d == (s.seg3d is None)
+        np.testing.assert_array_equal(np.frombuffer(points, "<f4").reshape(-1, 3), s.points)
     width, overlap = duckdb.sql(f"SELECT image_width, overlap FROM '{scene}/part-*.parquet' WHERE frame = 1").fetchall()[0]
     assert width == samples[1].width and overlap == pytest.approx(samples[1].overlap)
 
@@ -262,7 +264,7 @@ def test_rewriting_a_scene_replaces_its_parts_and_clouds(tmp_path):
     write(tmp_path, [toy_sample(0, frame=k) for k in range(3)])
     write(tmp_path, [toy_sample(1, frame=9)], overwrite=True)
     assert [s.frame for s in read_samples(tmp_path)] == [9]
-    assert len(pq.ParquetFile(tmp_path / "toy" / "room" / "clouds-00000.parquet").metadata.row_group(0).to_dict()["columns"]) == 8
+    assert pq.read_table(tmp_path / "toy" / "room" / "clouds-00000.parquet")["n_points"].to_pylist() == [20000]
     assert validate_data(tmp_path).ok
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pyarrow.parquet as pq
-import pytest
 from typer.testing import CliRunner
 
 from i2pbench.cli import app
@@ -30,29 +29,21 @@ def test_clean_data_passes_and_cli_exits_zero(tmp_path):
 
 
 def test_each_fault_is_named(tmp_path):
-    bad_pose, bad_overlap, bad_k, nan_cloud = (toy_sample(k, frame=k) for k in range(4))
+    bad_pose, bad_overlap, bad_k, empty = (toy_sample(k, frame=k) for k in range(4))
     bad_pose.T_cam_from_cloud = bad_pose.T_cam_from_cloud.copy()
     bad_pose.T_cam_from_cloud[0, 0] = np.nan
     bad_overlap.overlap = 0.5
     bad_k.intrinsics = bad_k.intrinsics.copy()
     bad_k.intrinsics[0, 0] = -1
-    nan_cloud.points = nan_cloud.points.copy()
-    nan_cloud.points[7] = np.nan
-    write(tmp_path, [bad_pose, bad_overlap, bad_k, nan_cloud])
+    empty.points, empty.colors = empty.points[:0], empty.colors[:0]
+    write(tmp_path, [bad_pose, bad_overlap, bad_k, empty])
     errors = "\n".join(validate_data(tmp_path).errors)
     assert "toy/room/seq-01/0: T_cam_from_cloud is not a finite rigid transform" in errors
     assert "toy/room/seq-01/1: stored overlap 0.5000 differs from recomputed 1.0000" in errors
     assert "toy/room/seq-01/2: focal lengths must be positive" in errors
-    assert "toy/room/seq-01/3: the cloud has non-finite points" in errors
+    assert "toy/room/seq-01/3: the cloud is empty" in errors
     result = CliRunner().invoke(app, ["validate", str(tmp_path)])
     assert result.exit_code == 1
-
-
-def test_empty_cloud_is_refused_naming_the_sample(tmp_path):
-    empty = toy_sample(3, frame=3)
-    empty.points, empty.colors = empty.points[:0], empty.colors[:0]
-    with pytest.raises(ValueError, match="toy/room/seq-01/3: the cloud is empty"):
-        write(tmp_path, [empty])
 
 
 def test_dangling_cloud_reference_and_unused_cloud(tmp_path):
