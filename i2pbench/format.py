@@ -67,7 +67,7 @@ SAMPLE_SCHEMA_V1 = pa.schema(
     ]
 )
 
-# format_version 2: the sample table names its cloud; the cloud table holds one row per point.
+# format_version 2: the sample table names its cloud; the cloud table holds one row per cloud.
 SAMPLE_SCHEMA = pa.schema([*_IDS, ("cloud_id", pa.string()), *_GT, ("edges", pa.list_(EDGE_TYPE)), ("source", pa.string())])
 CLOUD_SCHEMA = pa.schema(
     [
