@@ -149,15 +149,30 @@ def run_prepare(raw: Path, fragment_frames: int, workers: int, image: str | None
     return wall, cpu.seconds, out, summary
 
 
-def profile_prepare(raw: Path, fragment_frames: int, top: int = 25) -> None:
-    """cProfile of a 1-worker prepare, by own time."""
+STAGES = {  # stage: (module path part, function) whose cumulative times add up to it
+    "voxel accumulation": [("convert/cloud.py", "add"), ("convert/cloud.py", "result")],
+    "back-projection + moving points": [("convert/cloud.py", "frame_cloud")],
+    "frame loading (decode, register, quantise)": [("convert/pairing.py", "load_frame")],
+    "overlap": [("i2pbench/geometry.py", "overlap_ratio")],
+    "media encoding": [("i2pbench/imageio.py", "encode_media")],
+    "cloud hashing": [("i2pbench/sample.py", "cloud_row")],
+    "tables + Parquet write": [("i2pbench/store.py", "_flush"), ("i2pbench/store.py", "add")],
+}
+
+
+def profile_prepare(raw: Path, fragment_frames: int, frames: int, top: int = 20) -> None:
+    """cProfile of a 1-worker prepare: ms per frame by stage, then the functions by own time."""
     profiler = cProfile.Profile()
     with threadpool_limits(1):
         profiler.enable()
         _, _, out, _ = run_prepare(raw, fragment_frames, 1, None, None)
         profiler.disable()
     shutil.rmtree(out)
-    pstats.Stats(profiler).sort_stats("tottime").print_stats(top)
+    stats = pstats.Stats(profiler)
+    cumulative = lambda where, name: sum(v[3] for k, v in stats.stats.items() if where in k[0] and k[2] == name)  # noqa: E731
+    rows = [[stage, 1000 * sum(cumulative(*f) for f in functions) / frames] for stage, functions in STAGES.items()]
+    print(tabulate(rows, headers=["stage (1 worker, under cProfile)", "ms per frame"], floatfmt=".1f"))
+    stats.sort_stats("tottime").print_stats(top)
 
 
 def main() -> None:
@@ -209,7 +224,7 @@ def main() -> None:
     gaps = [np.median(cKDTree(c).query(s.points)[0]) for s, c in zip(anchors, base_clouds)]
     print(f"median NN distance pipeline cloud -> plain cloud: {1000 * float(np.mean(gaps)):.1f} mm (voxel 15 mm)")
     if args.profile:
-        profile_prepare(raw, args.fragment_frames)
+        profile_prepare(raw, args.fragment_frames, n_frames)
 
 
 if __name__ == "__main__":
