@@ -30,6 +30,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .arrow_codec import binary_column, fixed_list, nested_list
 from .format import CLOUD_ARRAYS, CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
+from .reader import cloud_groups
 from .sample import CloudRow, Sample, samples_to_rows
 
 log = logging.getLogger(__name__)
@@ -383,8 +384,6 @@ def rewrite_scene(
 
 def remove_unreferenced_clouds(scene_dir: Path) -> list[Path]:
     """Delete the cloud tables of a scene whose clouds no sample table refers to; returns them."""
-    from .reader import cloud_groups
-
     referenced: set[str] = set()
     for part in scene_dir.glob(PART_GLOB):
         if "cloud_id" in pq.read_schema(part).names:
