@@ -14,6 +14,7 @@ from pathlib import Path
 
 from tabulate import tabulate
 
+from i2pbench.executor import ExecutorConfig
 from i2pbench.synth import SynthConfig, synthesize
 from i2pbench.synth.scene import SynthScene
 
@@ -53,7 +54,7 @@ def main() -> None:
             SynthScene.cast = original
         with tempfile.TemporaryDirectory() as tmp:
             wall2 = time.perf_counter()
-            synthesize(Path(tmp) / layout, layout, args.scenes, args.frames, 0, config, workers=2)
+            synthesize(Path(tmp) / layout, layout, args.scenes, args.frames, 0, config, executor=ExecutorConfig("process", 2))
             wall2 = time.perf_counter() - wall2
         frames = args.scenes * args.frames * (config.sequences_per_scene if layout == "7scenes" else 1)
         rows.append([layout, frames, summary.files, f"{wall:.1f}", f"{cpu:.1f}", f"{frames / wall:.1f}", f"{counter['cast'] / wall:.0%}",

@@ -11,13 +11,13 @@ from __future__ import annotations
 import typer
 from typer.core import TyperGroup
 
-from .commands import demo, domain_errors, download, evaluate, inspect_cmd, prepare, report, run, score, segment, show, synth, train, validate
+from .commands import demo, domain_errors, download, evaluate, inspect_cmd, migrate, prepare, report, run, score, segment, show, synth, train, validate
 
 
 class Commands(TyperGroup):
     """The commands in workflow order rather than alphabetically."""
 
-    ORDER = ("download", "synth", "prepare", "validate", "inspect", "show", "segment", "train", "run", "score", "evaluate", "report", "demo")
+    ORDER = ("download", "synth", "prepare", "validate", "migrate", "inspect", "show", "segment", "train", "run", "score", "evaluate", "report", "demo")
 
     def list_commands(self, ctx) -> list[str]:
         return list(self.ORDER)
@@ -33,8 +33,8 @@ app = typer.Typer(
 )
 
 for _name, _module in (
-    ("download", download), ("synth", synth), ("validate", validate), ("inspect", inspect_cmd), ("show", show), ("segment", segment),
-    ("train", train), ("run", run), ("score", score), ("evaluate", evaluate), ("report", report), ("demo", demo),
+    ("download", download), ("synth", synth), ("validate", validate), ("migrate", migrate), ("inspect", inspect_cmd), ("show", show),
+    ("segment", segment), ("train", train), ("run", run), ("score", score), ("evaluate", evaluate), ("report", report), ("demo", demo),
 ):  # fmt: skip
     app.command(_name)(domain_errors(_module.main))
 app.add_typer(prepare.app, name="prepare")

@@ -168,6 +168,11 @@ def test_sevenscenes_samples_splits_and_gt(raw7, out7):
     _, truth = fx.render(fx.pose_at(s.frame, 1), fx.K_7S_COLOUR)
     valid = s.depth > 0
     assert valid.mean() > 0.7 and np.median(np.abs(s.depth_m[valid] - truth[valid])) < 0.002
+    # format_version 2: each sequence is one 4-frame fragment whose cloud is stored once for its 4 images.
+    import pyarrow.parquet as pq
+
+    clouds = pq.read_table(out7 / "7scenes" / "room" / "clouds-00000.parquet", columns=["n_points"])
+    assert sorted(clouds["n_points"].to_pylist()) == sorted(len(x.points) for x in samples if x.frame == 0)
     # Voxel grid: no two points closer than the voxel size would allow after averaging.
     nn = cKDTree(s.points).query(s.points, k=2)[0][:, 1]
     assert np.percentile(nn, 5) > 0.003
@@ -554,3 +559,29 @@ def test_real_rgbdv2_frames_fuse_at_depth_over_10000(realdata, tmp_path):
     prepare(conv, tmp_path, PrepareConfig(), progress=False)
     assert len(read_samples(tmp_path)) == 3
     assert_valid(tmp_path)
+
+
+# --- media encodings -------------------------------------------------------------------------------------
+
+
+def test_source_encoding_stores_the_raw_files_where_they_are_exact(raw7, out7, rawtum, tmp_path):
+    import pyarrow.parquet as pq
+
+    from i2pbench.reader import find_parts
+
+    def stored(root):
+        table = pq.read_table(find_parts(root), columns=["sample_id", "image", "depth", "source"])
+        return {sid: (img, dep, json.loads(src)["raw_files"]) for sid, img, dep, src in zip(*(table[c].to_pylist() for c in table.column_names))}
+
+    prepare(CONVERTERS.get("7scenes")(raw7), tmp_path / "7s", PrepareConfig(image_encoding="source", depth_encoding="source", **FAST), progress=False)
+    for sid, (image, depth, files) in stored(tmp_path / "7s").items():
+        assert image == (raw7 / files["image"]).read_bytes()  # the colour file as is
+        assert depth[:4] == b"\x89PNG" and depth != (raw7 / files["depth"]).read_bytes()  # registered depth: a new PNG
+    for a, b in zip(read_samples(out7), read_samples(tmp_path / "7s")):  # the same samples as the default encodings
+        np.testing.assert_array_equal(a.image, b.image)
+        np.testing.assert_array_equal(a.depth, b.depth)
+        np.testing.assert_array_equal(a.points, b.points)
+    prepare(CONVERTERS.get("tum")(rawtum), tmp_path / "tum", PrepareConfig(image_encoding="source", depth_encoding="source", fragment_frames=6), progress=False)
+    for sid, (image, depth, files) in stored(tmp_path / "tum").items():  # fr3 has no distortion: both files as they are
+        assert image == (rawtum / files["image"]).read_bytes() and depth == (rawtum / files["depth"]).read_bytes()
+    assert_valid(tmp_path / "tum")

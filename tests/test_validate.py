@@ -46,6 +46,18 @@ def test_each_fault_is_named(tmp_path):
     assert result.exit_code == 1
 
 
+def test_dangling_cloud_reference_and_unused_cloud(tmp_path):
+    write(tmp_path, [toy_sample(0, frame=0), toy_sample(1, frame=1)])
+    part = tmp_path / "toy" / "room" / "part-00000.parquet"
+    table = pq.read_table(part)
+    ids = table["cloud_id"].to_pylist()
+    table = table.set_column(table.schema.get_field_index("cloud_id"), table.schema.field("cloud_id"), [[ids[0], "0123456789abcdef"]])
+    pq.write_table(table, part)
+    report = validate_data(tmp_path)
+    assert any("toy/room/seq-01/1: cloud 0123456789abcdef is in no cloud table of the scene" in e for e in report.errors)
+    assert any(f"1 clouds no sample refers to, e.g. {ids[1]}" in w for w in report.warnings)
+
+
 def test_manifest_hash_mismatch_and_missing_manifest(tmp_path):
     write(tmp_path, [toy_sample(0)])
     part = tmp_path / "toy" / "room" / "part-00000.parquet"

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from ..config import ConfigError, check_choice, from_mapping, parse_assignments
+from ..format import MediaEncoding
 
 PAIRINGS = ("fragment", "single")
 
@@ -36,6 +37,9 @@ class PrepareConfig:
     seed: seed of the point cap subsample.
     strict: stop at the first bad frame and write nothing for its scene.
     segmenter: name of a segmenter that fills seg2d/seg3d/edges (see `i2pbench.convert.hooks`), or none.
+    image_encoding: how the image is stored (see `i2pbench.format.MEDIA_ENCODINGS`; `source` keeps the raw
+      file's bytes where the converter says they are exactly the stored array).
+    depth_encoding: how the depth and seg2d maps are stored (as `image_encoding`).
     """
 
     pairing: Literal["fragment", "single"] = "fragment"
@@ -50,9 +54,12 @@ class PrepareConfig:
     seed: int = 0
     strict: bool = False
     segmenter: str | None = None
+    image_encoding: str = MediaEncoding.image
+    depth_encoding: str = MediaEncoding.depth
 
     def __post_init__(self):
         check_choice("pairing", self.pairing, PAIRINGS)
+        MediaEncoding(self.image_encoding, self.depth_encoding)  # ConfigError for an unknown encoding
         for name in ("fragment_frames", "stride", "max_points", "width", "height"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -60,6 +67,11 @@ class PrepareConfig:
             raise ConfigError(f"voxel and max_depth must be positive, got {self.voxel} and {self.max_depth}")
         if not 0 <= self.min_overlap <= 1:
             raise ConfigError(f"min_overlap must lie in [0, 1], got {self.min_overlap}")
+
+    @property
+    def media(self) -> MediaEncoding:
+        """The media encodings of the written sample tables."""
+        return MediaEncoding(self.image_encoding, self.depth_encoding)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> PrepareConfig:
