@@ -1,0 +1,223 @@
+"""The data pipeline: one image-cloud pair made ready for the model (resized image, subsampled and, in
+training, augmented cloud, the KPConv pyramid, the node partition and the ground truth), the torch
+`Dataset` over training samples and the collate function that turns one prepared pair into tensors.
+
+Everything random here draws from a numpy Generator handed in by the caller: training items use
+(seed, epoch, index), inference subsamples use (sample id, seed), so results never depend on the
+number of DataLoader workers or on the order items are loaded in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from functools import lru_cache
+
+import cv2
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+from torch import Tensor
+from torch.utils.data import Dataset
+
+from i2pbench.geometry import invert, make_pose, resize_image
+from i2pbench.sample import Sample
+
+from .backbone3d import PyramidTensors
+from .config import MatrConfig
+from .gt_matches import CoarseTruth, MatchGeometry, coarse_overlaps, fine_matches
+from .patches import patch_pyramid
+from .pointcloud import NodePartition, PointPyramid, build_pyramid, partition_to_nodes
+
+
+@dataclass
+class Truth:
+    """Training targets of one pair: the coarse overlaps and the sampled fine GT matches (pixel flat
+    indices, point indices) with the (M, M) 3D and 2D distances among them."""
+
+    coarse: CoarseTruth
+    pixels: np.ndarray
+    points: np.ndarray
+    dist_3d: np.ndarray
+    dist_2d: np.ndarray
+
+
+@dataclass
+class PreparedPair:
+    """One pair ready for collation. `point_ids` maps the model's points to rows of the input cloud;
+    `points` are those rows (augmented in training); `stored_size` is the input image's (width, height)."""
+
+    sample_id: str
+    image: np.ndarray  # (C, H, W) float32
+    stored_size: tuple[int, int]
+    point_ids: np.ndarray
+    points: np.ndarray
+    feats: np.ndarray  # (N, C_in) float32
+    pyramid: PointPyramid
+    nodes: NodePartition
+    truth: Truth | None = None
+
+
+@dataclass
+class MatrBatch:
+    """A collated pair as tensors (the model takes one pair at a time, as MATR)."""
+
+    image: Tensor  # (1, C, H, W)
+    feats: Tensor  # (N, C_in)
+    pyramid: PyramidTensors
+    node_patches: Tensor  # (N_nodes, K), N = padding
+    node_valid: Tensor  # (N_nodes,)
+    coarse_patches: Tensor | None = None
+    coarse_nodes: Tensor | None = None
+    coarse_min_overlap: Tensor | None = None
+    coarse_max_overlap: Tensor | None = None
+    fine_pixels: Tensor | None = None
+    fine_points: Tensor | None = None
+    fine_dist_3d: Tensor | None = None
+    fine_dist_2d: Tensor | None = None
+
+    def to(self, device: torch.device | str) -> "MatrBatch":
+        """The batch with every tensor on `device`."""
+
+        def move(value):
+            if isinstance(value, Tensor):
+                return value.to(device)
+            if isinstance(value, PyramidTensors):
+                return PyramidTensors(*[[t.to(device) for t in getattr(value, f.name)] for f in fields(value)])
+            return value
+
+        return MatrBatch(**{f.name: move(getattr(self, f.name)) for f in fields(self)})
+
+
+@lru_cache(maxsize=8)
+def cached_patch_pyramid(height: int, width: int, coarse_grid: tuple[int, int], levels: int, stride: int) -> tuple[np.ndarray, ...]:
+    """`patch_pyramid`, computed once per image layout."""
+    return tuple(patch_pyramid(height, width, coarse_grid, levels, stride))
+
+
+def image_array(image: np.ndarray, config: MatrConfig) -> np.ndarray:
+    """(C, H, W) float32 model input: RGB in [-1, 1], or (input_color off) the grey image in [0, 1]
+    minus its mean (as MATR), resized to the model size."""
+    resized = cv2.resize(np.ascontiguousarray(image), (config.image_width, config.image_height), interpolation=cv2.INTER_AREA)
+    if config.input_color:
+        return (resized.astype(np.float32) / 127.5 - 1.0).transpose(2, 0, 1).copy()
+    gray = cv2.cvtColor(resized, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    return (gray - gray.mean())[None]
+
+
+def point_features(colors: np.ndarray, config: MatrConfig) -> np.ndarray:
+    """(N, 4) [1, r, g, b] with colours in [0, 1], or (N, 1) ones without input_color."""
+    ones = np.ones((len(colors), 1), np.float32)
+    return np.concatenate([ones, colors.astype(np.float32) / 255.0], 1) if config.input_color else ones
+
+
+def subsample_ids(n: int, max_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted ids of a random subset of at most max_points of n points."""
+    if n <= max_points:
+        return np.arange(n)
+    return np.sort(rng.choice(n, max_points, replace=False))
+
+
+def random_motion(rng: np.random.Generator, config: MatrConfig, center: np.ndarray) -> np.ndarray:
+    """MATR's augmentation: a rotation of up to aug_rotation_deg about a random axis and a
+    N(0, aug_translation_m) translation per axis, both about `center` (4x4, moves cloud points)."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = np.radians(config.aug_rotation_deg) * rng.random()
+    R = Rotation.from_rotvec(angle * axis).as_matrix()
+    t = rng.normal(size=3) * config.aug_translation_m
+    return make_pose(np.eye(3), center) @ make_pose(R, t) @ make_pose(np.eye(3), -center)
+
+
+def prepare_pair(sample_id: str, image: np.ndarray, points: np.ndarray, colors: np.ndarray, config: MatrConfig, rng: np.random.Generator) -> PreparedPair | None:
+    """The model input of an image and a cloud (no ground truth); None for an empty cloud."""
+    ids = subsample_ids(len(points), config.max_points, rng)
+    if len(ids) == 0:
+        return None
+    pts = np.asarray(points, np.float32)[ids]
+    return _assemble(sample_id, image, ids, pts, point_features(np.asarray(colors)[ids], config), config)
+
+
+def _assemble(sample_id: str, image: np.ndarray, ids: np.ndarray, pts: np.ndarray, feats: np.ndarray, config: MatrConfig) -> PreparedPair:
+    pyramid = build_pyramid(pts, config.num_stages, config.base_voxel, config.kpconv_radius, config.neighbor_limit)
+    nodes = partition_to_nodes(pts, pyramid.points[-1], config.points_per_node, config.min_node_size)
+    h, w = image.shape[:2]
+    return PreparedPair(sample_id, image_array(image, config), (w, h), ids, pts, feats, pyramid, nodes)
+
+
+def prepare_training_pair(sample: Sample, config: MatrConfig, rng: np.random.Generator, augment: bool) -> PreparedPair | None:
+    """The model input of a training sample with its ground truth from depth and the GT pose; with
+    `augment`, the cloud is moved by `random_motion` (the GT pose compensates) and jittered."""
+    if sample.depth is None:
+        raise ValueError(f"{sample.sample_id}: matr trains on depth-derived GT matches; this sample has no depth")
+    ids = subsample_ids(len(sample.points), config.max_points, rng)
+    if len(ids) == 0:
+        return None
+    pts = sample.points[ids].astype(np.float64)
+    T = np.asarray(sample.T_cam_from_cloud, np.float64)
+    if augment:
+        motion = random_motion(rng, config, pts.mean(0))
+        pts = pts @ motion[:3, :3].T + motion[:3, 3]
+        T = T @ invert(motion)
+        pts = pts + (rng.random(pts.shape) - 0.5) * config.aug_noise_m
+    pair = _assemble(sample.sample_id, sample.image, ids, pts.astype(np.float32), point_features(sample.colors[ids], config), config)
+    depth, K = resize_image(sample.depth_m, sample.intrinsics, config.image_width, config.image_height, nearest=True)
+    geo = MatchGeometry.from_depth(depth, K, pair.points, T, config.depth_limit)
+    tables = list(cached_patch_pyramid(config.image_height, config.image_width, config.coarse_grid, config.patch_levels, config.patch_stride))
+    coarse = coarse_overlaps(geo, tables, pair.nodes, config.gt_radius_3d, config.gt_radius_2d)
+    pixels, matched = fine_matches(geo, config.gt_radius_3d, config.gt_radius_2d)
+    if len(pixels) > config.fine_loss_samples:
+        pick = np.sort(rng.choice(len(pixels), config.fine_loss_samples, replace=False))
+        pixels, matched = pixels[pick], matched[pick]
+    dist_3d = np.linalg.norm(geo.pixel_xyz[pixels][:, None] - geo.point_xyz[matched][None], axis=-1)
+    with np.errstate(invalid="ignore"):
+        dist_2d = np.linalg.norm(geo.pixel_uv[pixels][:, None] - geo.point_uv[matched][None], axis=-1)
+    dist_2d = np.nan_to_num(dist_2d, nan=np.inf)
+    pair.truth = Truth(coarse, pixels, matched, dist_3d.astype(np.float32), dist_2d.astype(np.float32))
+    return pair
+
+
+def collate(pairs: Sequence[PreparedPair | None]) -> MatrBatch | None:
+    """One prepared pair as a `MatrBatch`, None for an empty one (the DataLoader's collate_fn: `Sample`
+    and these pairs are no tensors, which torch's default collate needs; batch size must be 1)."""
+    if len(pairs) != 1:
+        raise ValueError(f"matr trains on one pair at a time (batch size 1, as MATR), got {len(pairs)}")
+    pair = pairs[0]
+    if pair is None:
+        return None
+    p = pair.pyramid
+    as_t = torch.from_numpy
+    pyramid = PyramidTensors(
+        [as_t(np.ascontiguousarray(x)) for x in p.points], [as_t(x) for x in p.neighbors], [as_t(x) for x in p.pooling],
+        [as_t(x) for x in p.upsampling], [as_t(x) for x in p.upsampling_weights],
+    )  # fmt: skip
+    batch = MatrBatch(as_t(pair.image)[None], as_t(pair.feats), pyramid, as_t(pair.nodes.patches), as_t(pair.nodes.valid))
+    truth = pair.truth
+    if truth is not None:
+        c = truth.coarse
+        batch.coarse_patches, batch.coarse_nodes = as_t(c.patches), as_t(c.nodes)
+        batch.coarse_min_overlap = as_t(np.minimum(c.image_overlap, c.point_overlap))
+        batch.coarse_max_overlap = as_t(np.maximum(c.image_overlap, c.point_overlap))
+        batch.fine_pixels, batch.fine_points = as_t(truth.pixels), as_t(truth.points)
+        batch.fine_dist_3d, batch.fine_dist_2d = as_t(truth.dist_3d), as_t(truth.dist_2d)
+    return batch
+
+
+class TrainingPairs(Dataset):
+    """Map-style Dataset of prepared training pairs over chosen indices of an indexable sample source
+    (such as the runner's `TrainSamples`); call `set_epoch` before each epoch's DataLoader."""
+
+    def __init__(self, samples: Sequence[Sample], indices: Sequence[int], config: MatrConfig, seed: int, augment: bool = True):
+        self.samples, self.indices, self.config, self.seed, self.augment = samples, list(indices), config, seed, augment
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, k: int) -> PreparedPair | None:
+        index = self.indices[k]
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        return prepare_training_pair(self.samples[index], self.config, rng, self.augment)

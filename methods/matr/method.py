@@ -1,0 +1,61 @@
+"""`matr`: the 2D3D-MATR-style learned method as an i2pbench `Method`.
+
+`fit` trains on the cell's training samples (which carry depth and GT pose: the GT matches are made
+from them) into the workdir and can resume there; `load` restores the final model; `predict` reads
+ONLY the view's image, intrinsics-free geometry (the points) and colours: never its depth, segments or
+any GT, and ignores the prior (MATR uses none). It returns correspondences with scores and no pose:
+the runner estimates the pose by PnP-RANSAC on them.
+
+`self.device` (default "cpu") picks the torch device of `predict` and `load`; `fit` uses
+`FitConfig.device`. A model trained on one device loads on any other.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from i2pbench.method import FitConfig, Method, Prediction, SampleView
+
+from .checkpoint import load_model_state
+from .config import MatrConfig, training_key
+from .inference import correspondences
+from .model import MatrModel
+from .train import train
+
+
+class Matr(Method):
+    """Coarse-to-fine 2D-3D matching: patch-to-node with a cross-modal transformer, then pixel-to-point."""
+
+    name = "matr"
+    Config = MatrConfig
+    needs_training = True
+
+    def __init__(self, config: MatrConfig | None = None):
+        super().__init__(config)
+        self.device = "cpu"
+        self.model: MatrModel | None = None
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"torch": torch.__version__}
+
+    def fit(self, train_samples, config: FitConfig, workdir: Path) -> None:
+        self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device)
+        self.model.eval()
+
+    def load(self, workdir: Path) -> None:
+        model = MatrModel(self.config)
+        model.load_state_dict(load_model_state(Path(workdir), training_key(self.config), "cpu"))
+        self.model = model.to(self.device).eval()
+
+    def predict(self, view: SampleView, prior: np.ndarray) -> Prediction:
+        if self.model is None:
+            raise RuntimeError("matr: call fit or load before predict")
+        device = torch.device(self.device)
+        if next(self.model.parameters()).device != device:
+            self.model = self.model.to(device)
+        found = correspondences(self.model, view.sample_id, view.image, view.points, view.colors, device)
+        return Prediction(view.sample_id, found.pixels, found.points, found.scores, timings=found.timings)

@@ -1,0 +1,26 @@
+"""Fourier positional encodings of patch centres (2D) and node positions (3D), as MATR's: the
+coordinates themselves, then sin(2^i x) and cos(2^i x) for i < frequencies, projected to the model width."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def fourier_features(x: Tensor, frequencies: int) -> Tensor:
+    """(..., D) -> (..., D * (1 + 2 * frequencies)): [x, sin(2^i x)..., cos(2^i x)...]."""
+    scales = 2.0 ** torch.arange(frequencies, device=x.device, dtype=x.dtype)
+    angles = (x[..., None] * scales).flatten(-2)  # (..., D * F)
+    return torch.cat([x, torch.sin(angles), torch.cos(angles)], -1)
+
+
+class FourierEncoding(nn.Module):
+    """Fourier features of D-dimensional positions, linearly projected to `dim` channels."""
+
+    def __init__(self, in_dims: int, dim: int, frequencies: int):
+        super().__init__()
+        self.frequencies = frequencies
+        self.proj = nn.Linear(in_dims * (1 + 2 * frequencies), dim)
+
+    def forward(self, positions: Tensor) -> Tensor:
+        return self.proj(fourier_features(positions, self.frequencies))

@@ -1,0 +1,139 @@
+"""The training loop: fragment-wise hold-out, Adam with a per-epoch decay, a checkpoint and a log line
+per epoch, resume from the newest checkpoint, and the final model.
+
+Determinism: the model is initialised from the seed; each epoch's order is a permutation drawn from
+(seed, epoch) and each item's randomness from (seed, epoch, index) (see data.py); nothing else draws
+random numbers. Two runs with one seed on one device (and thread count) give identical weights, and a
+resumed training continues exactly as an uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from i2pbench.metrics import inlier_ratio_3d, metric_scale
+from i2pbench.sample import Sample
+
+from . import checkpoint
+from .config import MatrConfig, training_key
+from .data import TrainingPairs, collate
+from .inference import correspondences
+from .model import MatrModel
+
+VALIDATION_RADIUS_M = 0.05  # the IR radius of MATR's evaluation
+
+
+def training_seed(config: MatrConfig, fit_seed: int) -> int:
+    """One 32-bit seed from the config's seed and the run's seed."""
+    return int(np.random.SeedSequence([config.seed, fit_seed]).generate_state(1)[0])
+
+
+def fragment_of(sample: Sample) -> tuple[str, ...]:
+    """The fragment a sample's cloud comes from: (dataset, scene, sequence, anchor frame); samples of
+    one fragment share their cloud, so they are held out together."""
+    return (sample.dataset, sample.scene, sample.sequence, str(sample.source.get("anchor_frame", "")))
+
+
+def split_by_fragment(fragments: Sequence[tuple[str, ...]], fraction: float) -> tuple[list[int], list[int]]:
+    """(training indices, held-out indices): round(fraction * F) of the F distinct fragments, evenly
+    spaced over their sorted order, at least one when fraction > 0 and F >= 2, never all."""
+    distinct = sorted(set(fragments))
+    count = min(max(round(fraction * len(distinct)), 1 if fraction > 0 else 0), len(distinct) - 1)
+    held = set()
+    if count > 0:
+        held = {distinct[k] for k in np.unique(np.round(np.linspace(0, len(distinct) - 1, count + 2)[1:-1]).astype(int))}
+    train = [k for k, f in enumerate(fragments) if f not in held]
+    val = [k for k, f in enumerate(fragments) if f in held]
+    return train, val
+
+
+def run_epoch(model: MatrModel, loader: DataLoader, optimizer: torch.optim.Optimizer, device: torch.device, epoch: int) -> dict[str, float]:
+    """One pass over the loader; the mean of each loss over its pairs."""
+    model.train()
+    totals: dict[str, float] = {}
+    count = 0
+    bar = tqdm(loader, desc=f"matr epoch {epoch + 1}", unit="pair", leave=False, disable=None)
+    for batch in bar:
+        if batch is None:
+            continue
+        losses = model.losses(batch.to(device))
+        if not torch.isfinite(losses["loss"]):
+            raise FloatingPointError(f"matr: non-finite loss {float(losses['loss'])} at epoch {epoch + 1}")
+        optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        optimizer.step()
+        count += 1
+        for name, value in losses.items():
+            totals[name] = totals.get(name, 0.0) + float(value.detach())
+        bar.set_postfix({name: f"{total / count:.3f}" for name, total in totals.items()})
+    return {name: total / max(count, 1) for name, total in totals.items()}
+
+
+def validate(model: MatrModel, samples: Sequence[Sample], device: torch.device) -> dict[str, float]:
+    """Mean IR (3D, 5 cm, from the sample's depth and GT pose) and mean number of correspondences of
+    the model's predictions on held-out samples (NaN IR without any)."""
+    irs, counts = [], []
+    for sample in samples:
+        found = correspondences(model, sample.sample_id, sample.image, sample.points, sample.colors, device)
+        counts.append(len(found.pixels))
+        if sample.depth is not None and len(found.pixels):
+            ir, _ = inlier_ratio_3d(found.pixels, found.points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, VALIDATION_RADIUS_M, metric_scale(sample))
+            if math.isfinite(ir):
+                irs.append(ir)
+    return {"val_ir": float(np.mean(irs)) if irs else float("nan"), "val_correspondences": float(np.mean(counts)) if counts else 0.0, "val_samples": len(samples)}
+
+
+def build_training(config: MatrConfig, seed: int, device: torch.device) -> tuple[MatrModel, torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
+    """A freshly initialised model (from `seed`) on `device`, its Adam optimizer and decay schedule."""
+    torch.manual_seed(seed)
+    model = MatrModel(config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
+    return model, optimizer, scheduler
+
+
+def train(config: MatrConfig, samples: Sequence[Sample], workdir: Path, fit_seed: int = 0, device: str | torch.device = "cpu") -> MatrModel:
+    """Train (or resume training) into `workdir`; returns the trained model (module docstring)."""
+    device = torch.device(device)
+    workdir = Path(workdir)
+    checkpoint.check_or_write_config(workdir, config)
+    key = training_key(config)
+    seed = training_seed(config, fit_seed)
+    fragments = [fragment_of(samples[k]) for k in range(len(samples))]
+    train_idx, val_idx = split_by_fragment(fragments, config.val_fraction)
+    if not train_idx:
+        raise ValueError("matr: no training samples")
+    val_samples = [samples[k] for k in val_idx[:: max(1, math.ceil(len(val_idx) / config.val_max_samples))]][: config.val_max_samples]
+
+    model, optimizer, scheduler = build_training(config, seed, device)
+    start = 0
+    state = checkpoint.latest_checkpoint(workdir, key)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        start = int(state["epoch"])
+    checkpoint.truncate_log(workdir, start)
+    dataset = TrainingPairs(samples, train_idx, config, seed)
+    for epoch in range(start, config.epochs):
+        began = time.perf_counter()
+        dataset.set_epoch(epoch)
+        order = np.random.default_rng([seed, epoch]).permutation(len(dataset)).tolist()
+        loader = DataLoader(dataset, batch_size=1, sampler=order, collate_fn=collate, num_workers=config.num_workers)
+        lr = optimizer.param_groups[0]["lr"]
+        losses = run_epoch(model, loader, optimizer, device, epoch)
+        scheduler.step()
+        record = {"epoch": epoch + 1, "lr": lr, **losses, **validate(model, val_samples, device), "train_samples": len(train_idx)}
+        record["seconds"] = time.perf_counter() - began
+        checkpoint.append_log(workdir, record)
+        checkpoint.save_checkpoint(workdir, epoch + 1, key, {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()})
+    checkpoint.save_model(workdir, model, key, config.epochs)
+    return model
