@@ -96,7 +96,7 @@ def close_pairs(geo: MatchGeometry, pixels: np.ndarray, radius_3d: float, radius
 def coarse_overlaps(geo: MatchGeometry, patch_tables: list[np.ndarray], partition: NodePartition, radius_3d: float, radius_2d: float) -> CoarseTruth:
     """Image- and point-side overlaps of every overlapping (patch, node) pair (module docstring);
     nodes that are not `partition.valid` and patches without depth get none."""
-    n_points, n_nodes = len(geo.point_xyz), len(partition.sizes)
+    n_points, n_nodes, n_pixels = len(geo.point_xyz), len(partition.sizes), len(geo.pixel_valid)
     node_of = np.full(n_points + 1, -1, np.int64)  # the last slot takes the patches' padding
     valid_nodes = np.flatnonzero(partition.valid)
     valid_patches = partition.patches[valid_nodes]
@@ -111,16 +111,16 @@ def coarse_overlaps(geo: MatchGeometry, patch_tables: list[np.ndarray], partitio
 
     out, offset = [], 0
     for table in patch_tables:
-        patch_of = np.full(len(geo.pixel_valid), -1, np.int64)
+        patch_of = np.full(n_pixels, -1, np.int64)
         patch_of[table.reshape(-1)] = np.repeat(np.arange(len(table)), table.shape[1])
         depth_count = geo.pixel_valid[table].sum(1)
         patch = patch_of[pix]
-        # image side: distinct (pixel, node) per pair key; point side: distinct (point, patch)
-        img_keys = np.unique(np.stack([patch, node, pix], 1), axis=0)
-        pcd_keys = np.unique(np.stack([patch, node, pts], 1), axis=0)
-        pair_img, img_n = np.unique(img_keys[:, 0] * n_nodes + img_keys[:, 1], return_counts=True)
-        pair_pcd, pcd_n = np.unique(pcd_keys[:, 0] * n_nodes + pcd_keys[:, 1], return_counts=True)
-        # every pair key appears on both sides (one close (pixel, point) pair counts on each)
+        inside = patch >= 0
+        pair = patch[inside] * n_nodes + node[inside]
+        # image side: distinct (pair, pixel); point side: distinct (pair, point); counted per pair
+        pair_img, img_n = np.unique(np.unique(pair * n_pixels + pix[inside]) // n_pixels, return_counts=True)
+        pair_pcd, pcd_n = np.unique(np.unique(pair * n_points + pts[inside]) // n_points, return_counts=True)
+        # every pair appears on both sides (one close (pixel, point) pair counts on each)
         p, nd = pair_img // n_nodes, pair_img % n_nodes
         out.append((p + offset, nd, img_n / depth_count[p], pcd_n[np.searchsorted(pair_pcd, pair_img)] / node_count[nd]))
         offset += len(table)
