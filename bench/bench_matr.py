@@ -5,7 +5,8 @@ for the `tiny` preset at its own input size and on a 640x480 image with 3e4 poin
 Run: .venv/bin/python bench/bench_matr.py [--device cpu] [--repeats 3] [--train-steps 6] [--threads 0]
 Inputs are synthetic rooms (`i2pbench synth` + the 7scenes converter) made in a temporary folder.
 Every case runs in its own spawned process, so "peak MB" is that process's peak resident memory
-(CPU; on CUDA the peak allocated GPU memory). Latencies are medians over the repeats after one warm-up;
+(CPU; on CUDA the peak allocated GPU memory); "MB before" is the same figure with torch, the samples
+and the model loaded, before the first prediction. Latencies are medians over the repeats after one warm-up;
 the `predict` stages: preprocess (resize, point subsample, KPConv pyramid), backbones, coarse_matching
 (transformer, patch pyramid, patch-node matching), fine_matching. Prints a table, asserts nothing.
 """
@@ -66,6 +67,7 @@ def run_case(args: tuple) -> dict:
     method.model.eval()
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
+    before = peak_mb(device)  # the process with torch, the samples and the model, before any prediction
     times = {s: [] for s in STAGES}
     points = []
     for k in range(repeats + 1):
@@ -90,6 +92,7 @@ def run_case(args: tuple) -> dict:
     seconds = time.perf_counter() - start
     return {
         "stages": {s: float(np.median(v)) for s, v in times.items()},
+        "before_mb": before,
         "inference_peak_mb": inference_peak,
         "training_peak_mb": peak_mb(device),
         "train_samples_per_s": steps / seconds if steps else float("nan"),
@@ -124,8 +127,8 @@ def main() -> None:
             with context.Pool(1) as pool:
                 r = pool.apply(run_case, ((preset, data, args.device, args.repeats, steps, args.threads),))
             ms = {s: 1000 * r["stages"][s] for s in STAGES}
-            rows.append([label, r["points"], *ms.values(), sum(ms.values()), r["inference_peak_mb"], r["training_peak_mb"], r["train_samples_per_s"]])
-    headers = ["case", "cloud pts", *[f"{s} ms" for s in STAGES], "total ms", "peak MB (predict)", "peak MB (+train)", "train samples/s"]
+            rows.append([label, r["points"], *ms.values(), sum(ms.values()), r["before_mb"], r["inference_peak_mb"], r["training_peak_mb"], r["train_samples_per_s"]])
+    headers = ["case", "cloud pts", *[f"{s} ms" for s in STAGES], "total ms", "MB before", "peak MB predict", "peak MB +train", "train samples/s"]
     print(f"device {args.device}, {rows and r['threads']} torch threads, medians of {args.repeats} predictions, untrained weights")
     print(tabulate(rows, headers, floatfmt=".1f"))
 

@@ -38,6 +38,7 @@ TRAIN = {"epochs": 12}  # the tiny preset, a little longer than its default
 QUICK = {"epochs": 2, "max_points": 800, "val_max_samples": 1}  # resume and determinism runs
 REFERENCE = Path(__file__).parent / "data" / "matr_tiny"
 RR_THRESHOLD_M = 0.05
+PNP_SETTING = "reference"
 IR_RADIUS_M = 0.05
 
 
@@ -53,8 +54,8 @@ def one_thread():
 
 @pytest.fixture(scope="session")
 def data(tmp_path_factory):
-    """One synthetic 7-Scenes-layout room, two sequences of 24 frames at 160x120 (seq-02 trains, seq-01
-    tests); 6-frame fragments, every 2nd frame an image: 12 training and 12 test samples."""
+    """The reference data: one synthetic room, 4 sequences of 24 frames at 160x120 (seq-02 and seq-04
+    train, seq-01 and seq-03 test), 6-frame fragments, every 2nd frame an image: 24 + 24 samples."""
     return make_reference_data(tmp_path_factory.mktemp("matr_data"))
 
 
@@ -70,10 +71,10 @@ def test_samples(data):
 
 @pytest.fixture(scope="session")
 def trained(train_samples, tmp_path_factory):
-    """The tiny preset trained on the 12 training samples (one fragment held out for validation)."""
+    """The tiny preset trained on the 12 samples of seq-02 (one fragment held out for validation)."""
     workdir = tmp_path_factory.mktemp("matr_model")
     method = Matr(from_mapping(MatrConfig, TRAIN, "test"))
-    method.fit(train_samples, FIT, workdir)
+    method.fit([s for s in train_samples if s.sequence == "seq-02"], FIT, workdir)
     return method, workdir
 
 
@@ -152,7 +153,7 @@ def test_augmentation_keeps_the_ground_truth_consistent(train_samples):
 def test_validation_holds_out_whole_fragments(train_samples):
     fragments = [fragment_of(s) for s in train_samples]
     train, val = split_by_fragment(fragments, 0.1)
-    assert len(set(fragments)) == 4 and len(val) == 3 and len(train) == 9
+    assert len(set(fragments)) == 8 and len(val) == 3 and len(train) == 21
     assert not {fragments[k] for k in train} & {fragments[k] for k in val}
     assert split_by_fragment(fragments[:3], 0.5) == ([0, 1, 2], [])  # one fragment: nothing held out
 
@@ -177,23 +178,20 @@ def test_training_lowers_both_losses_and_logs_every_epoch(trained):
     assert all(torch.equal(final[k], v) for k, v in method.model.state_dict().items())
 
 
-def _evaluate(method, samples):
-    """Per sample: IR (3D, 5 cm; NaN without correspondences), registered (RMSE < 5 cm), count."""
-    out = []
+def _inlier_ratios(method, samples) -> list[float]:
+    """IR (3D, 5 cm) of the method's correspondences per sample (NaN without correspondences)."""
+    irs = []
     for s in samples:
         p = method.predict(SampleView(s), np.eye(4))
-        ir = inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, IR_RADIUS_M)[0] if len(p.pixels) else float("nan")
-        pose = estimate_pose(p.pixels, p.points, s.intrinsics, "reference", seed_for(s.sample_id))
-        ok = pose.success and registration_rmse(s.points, s.T_cam_from_cloud, pose.T) < RR_THRESHOLD_M
-        out.append((ir, ok, len(p.pixels)))
-    return out
+        irs.append(inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, IR_RADIUS_M)[0] if len(p.pixels) else float("nan"))
+    return irs
 
 
 def test_the_reference_model_was_trained_on_this_data(reference):
     log = read_log(REFERENCE)
     assert [r["epoch"] for r in log] == list(range(1, reference.config.epochs + 1))
     assert log[-1]["coarse"] < 0.8 * log[0]["coarse"] and log[-1]["fine"] < 0.8 * log[0]["fine"]
-    assert log[-1]["train_samples"] == 9  # the 12 training samples less the held-out fragment
+    assert log[-1]["train_samples"] == 21  # the 24 training samples less the held-out fragment
 
 
 def test_trained_model_has_a_clearly_higher_ir_than_the_untrained_one(reference, test_samples):
@@ -206,20 +204,23 @@ def test_trained_model_has_a_clearly_higher_ir_than_the_untrained_one(reference,
     untrained = Matr(relaxed)
     untrained.model, _, _ = build_training(relaxed, training_seed(relaxed, REFERENCE_FIT.seed), torch.device("cpu"))
     untrained.model.eval()
-    ir_ours = np.nanmean([ir for ir, _, _ in _evaluate(ours, test_samples)])
-    ir_untrained = np.nanmean([ir for ir, _, _ in _evaluate(untrained, test_samples)])
+    ir_ours = np.nanmean(_inlier_ratios(ours, test_samples))
+    ir_untrained = np.nanmean(_inlier_ratios(untrained, test_samples))
     print(f"held-out IR: trained {ir_ours:.3f}, untrained {ir_untrained:.3f}")
     assert ir_ours > 2 * ir_untrained and ir_ours > ir_untrained + 0.05
 
 
 def test_trained_model_registers_more_pairs_than_the_prior(reference, test_samples):
-    results = _evaluate(reference, test_samples)
-    rr = np.mean([ok for _, ok, _ in results])
-    prior_rr = np.mean([
-        registration_rmse(s.points, s.T_cam_from_cloud, perturb_pose(s.T_cam_from_cloud, 10.0, 0.2, np.random.default_rng(seed_for(s.sample_id)))) < RR_THRESHOLD_M
-        for s in test_samples
-    ])  # fmt: skip
-    print(f"held-out: RR {rr:.3f} (prior {prior_rr:.3f}), IR {np.nanmean([r[0] for r in results]):.3f}, {np.mean([r[2] for r in results]):.0f} correspondences")
+    registered, prior_registered, irs = [], [], []
+    for s in test_samples:
+        p = reference.predict(SampleView(s), np.eye(4))
+        irs.append(inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, IR_RADIUS_M)[0])
+        pose = estimate_pose(p.pixels, p.points, s.intrinsics, PNP_SETTING, seed_for(s.sample_id))
+        registered.append(pose.success and registration_rmse(s.points, s.T_cam_from_cloud, pose.T) < RR_THRESHOLD_M)
+        prior = perturb_pose(s.T_cam_from_cloud, 10.0, 0.2, np.random.default_rng(seed_for(s.sample_id)))
+        prior_registered.append(registration_rmse(s.points, s.T_cam_from_cloud, prior) < RR_THRESHOLD_M)
+    rr, prior_rr = np.mean(registered), np.mean(prior_registered)
+    print(f"held-out: RR {rr:.3f} (prior {prior_rr:.3f}), IR {np.nanmean(irs):.3f} over {len(test_samples)} samples")
     assert rr > prior_rr
 
 
@@ -328,7 +329,7 @@ def test_predict_reads_only_the_image_points_and_colours(trained, test_samples):
     np.testing.assert_array_equal(reference.pixels, again.pixels)
     np.testing.assert_array_equal(reference.points, again.points)
     with pytest.raises(LeakError):
-        SampleView(s).T_cam_from_cloud
+        _ = SampleView(s).T_cam_from_cloud
 
 
 def test_prediction_format(trained, test_samples):

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from i2pbench.config import to_mapping
@@ -86,8 +87,6 @@ def load_model_state(workdir: Path, key: str, device: torch.device | str = "cpu"
     path = workdir / MODEL_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no trained matr model (has fit finished on this workdir?)")
-    from safetensors import safe_open
-
     with safe_open(str(path), "pt") as f:
         stored = (f.metadata() or {}).get("training_key")
     if stored != key:

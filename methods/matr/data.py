@@ -47,7 +47,6 @@ class PreparedPair:
     """One pair ready for collation. `point_ids` maps the model's points to rows of the input cloud;
     `points` are those rows (augmented in training); `stored_size` is the input image's (width, height)."""
 
-    sample_id: str
     image: np.ndarray  # (C, H, W) float32
     stored_size: tuple[int, int]
     point_ids: np.ndarray
@@ -129,20 +128,20 @@ def random_motion(rng: np.random.Generator, config: MatrConfig, center: np.ndarr
     return make_pose(np.eye(3), center) @ make_pose(R, t) @ make_pose(np.eye(3), -center)
 
 
-def prepare_pair(sample_id: str, image: np.ndarray, points: np.ndarray, colors: np.ndarray, config: MatrConfig, rng: np.random.Generator) -> PreparedPair | None:
+def prepare_pair(image: np.ndarray, points: np.ndarray, colors: np.ndarray, config: MatrConfig, rng: np.random.Generator) -> PreparedPair | None:
     """The model input of an image and a cloud (no ground truth); None for an empty cloud."""
     ids = subsample_ids(len(points), config.max_points, rng)
     if len(ids) == 0:
         return None
     pts = np.asarray(points, np.float32)[ids]
-    return _assemble(sample_id, image, ids, pts, point_features(np.asarray(colors)[ids], config), config)
+    return _assemble(image, ids, pts, point_features(np.asarray(colors)[ids], config), config)
 
 
-def _assemble(sample_id: str, image: np.ndarray, ids: np.ndarray, pts: np.ndarray, feats: np.ndarray, config: MatrConfig) -> PreparedPair:
+def _assemble(image: np.ndarray, ids: np.ndarray, pts: np.ndarray, feats: np.ndarray, config: MatrConfig) -> PreparedPair:
     pyramid = build_pyramid(pts, config.num_stages, config.base_voxel, config.kpconv_radius, config.neighbor_limit)
     nodes = partition_to_nodes(pts, pyramid.points[-1], config.points_per_node, config.min_node_size)
     h, w = image.shape[:2]
-    return PreparedPair(sample_id, image_array(image, config), (w, h), ids, pts, feats, pyramid, nodes)
+    return PreparedPair(image_array(image, config), (w, h), ids, pts, feats, pyramid, nodes)
 
 
 def prepare_training_pair(sample: Sample, config: MatrConfig, rng: np.random.Generator, augment: bool) -> PreparedPair | None:
@@ -160,7 +159,7 @@ def prepare_training_pair(sample: Sample, config: MatrConfig, rng: np.random.Gen
         pts = pts @ motion[:3, :3].T + motion[:3, 3]
         T = T @ invert(motion)
         pts = pts + (rng.random(pts.shape) - 0.5) * config.aug_noise_m
-    pair = _assemble(sample.sample_id, sample.image, ids, pts.astype(np.float32), point_features(sample.colors[ids], config), config)
+    pair = _assemble(sample.image, ids, pts.astype(np.float32), point_features(sample.colors[ids], config), config)
     depth, K = resize_image(sample.depth_m, sample.intrinsics, config.image_width, config.image_height, nearest=True)
     geo = MatchGeometry.from_depth(depth, K, pair.points, T, config.depth_limit)
     tables = list(cached_patch_pyramid(config.image_height, config.image_width, config.coarse_grid, config.patch_levels, config.patch_stride))

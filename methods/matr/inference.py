@@ -31,7 +31,7 @@ def correspondences(model: MatrModel, sample_id: str, image: np.ndarray, points:
     sample id and the config seed, so a rerun gives the same answer)."""
     cfg = model.config
     start = time.perf_counter()
-    pair = prepare_pair(sample_id, image, points, colors, cfg, np.random.default_rng(seed_for(sample_id, cfg.seed)))
+    pair = prepare_pair(image, points, colors, cfg, np.random.default_rng(seed_for(sample_id, cfg.seed)))
     if pair is None:
         return Correspondences(np.zeros((0, 2), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.float32), {"preprocess": time.perf_counter() - start})
     batch = collate([pair]).to(device)

@@ -2,9 +2,10 @@
 
 `fit` trains on the cell's training samples (which carry depth and GT pose: the GT matches are made
 from them) into the workdir and can resume there; `load` restores the final model; `predict` reads
-ONLY the view's image, intrinsics-free geometry (the points) and colours: never its depth, segments or
-any GT, and ignores the prior (MATR uses none). It returns correspondences with scores and no pose:
-the runner estimates the pose by PnP-RANSAC on them.
+ONLY the view's image, points and colours (and its sample id, which seeds the point subsample): never
+its depth, segments or intrinsics, and it ignores the prior (MATR uses none). It returns
+correspondences with scores and no pose: the runner estimates the pose by PnP-RANSAC on them. Timings:
+preprocess, backbones, coarse_matching, fine_matching (seconds).
 
 `self.device` (default "cpu") picks the torch device of `predict` and `load`; `fit` uses
 `FitConfig.device`. A model trained on one device loads on any other.

@@ -2,7 +2,7 @@
 it. The tests build the same data; the model trained here for longer than a test can afford is
 shipped under tests/data/matr_tiny (weights, config, training log) for the registration tests.
 
-Regenerate (about 10 minutes on 2 CPU cores) after any change to the model or the data pipeline:
+Regenerate (about 12 minutes on 2 shared CPU cores) after any change to the model or the data pipeline:
     .venv/bin/python -m i2pbench.methods.matr.reference tests/data/matr_tiny
 """
 
@@ -21,21 +21,22 @@ from i2pbench.convert.pipeline import prepare
 from i2pbench.method import FitConfig
 from i2pbench.reader import SampleReader
 from i2pbench.synth import synthesize
+from i2pbench.synth.config import SynthConfig
 
 from .checkpoint import CONFIG_FILE, LOG_FILE, MODEL_FILE
 from .config import MatrConfig
 from .method import Matr
 
-REFERENCE_EPOCHS = 250  # x 9 training samples: about 2250 steps
+REFERENCE_EPOCHS = 120  # x 21 training samples: about 2500 steps
 REFERENCE_FIT = FitConfig(protocol="reference", cell="matr", seed=0)
 
 
 def make_reference_data(root: Path) -> Path:
-    """One synthetic 7-Scenes-layout room, two sequences of 24 frames prepared at 160x120 (seq-02 is
-    the train split, seq-01 the test split), 6-frame fragments, every 2nd frame an image: 12 + 12
-    samples. Returns the data root."""
+    """One synthetic 7-Scenes-layout room, four sequences of 24 frames prepared at 160x120 (seq-02 and
+    seq-04 are the train split, seq-01 and seq-03 the test split), 6-frame fragments, every 2nd frame an
+    image: 24 + 24 samples. Returns the data root."""
     root = Path(root)
-    synthesize(root / "raw", "7scenes", scenes=1, frames=24, seed=0)
+    synthesize(root / "raw", "7scenes", scenes=1, frames=24, seed=0, config=SynthConfig(sequences_per_scene=4))
     config = PrepareConfig(fragment_frames=6, stride=2, width=160, height=120, voxel=0.03, max_points=6000)
     prepare(get_converter("7scenes")(root / "raw"), root / "data", config, None, progress=False)
     return root / "data"
