@@ -130,7 +130,7 @@ def main() -> None:
             rows.append([label, r["points"], *ms.values(), sum(ms.values()), r["before_mb"], r["inference_peak_mb"], r["training_peak_mb"], r["train_samples_per_s"]])
     headers = ["case", "cloud pts", *[f"{s} ms" for s in STAGES], "total ms", "MB before", "peak MB predict", "peak MB +train", "train samples/s"]
     print(f"device {args.device}, {rows and r['threads']} torch threads, medians of {args.repeats} predictions, untrained weights")
-    print(tabulate(rows, headers, floatfmt=".1f"))
+    print(tabulate(rows, headers, floatfmt=("", "", ".1f", ".1f", ".1f", ".1f", ".1f", ".0f", ".0f", ".0f", ".3f")))
 
 
 if __name__ == "__main__":

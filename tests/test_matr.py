@@ -166,6 +166,7 @@ def test_training_lowers_both_losses_and_logs_every_epoch(trained):
     log = read_log(workdir)
     assert [r["epoch"] for r in log] == list(range(1, TRAIN["epochs"] + 1))
     first, last = log[0], log[-1]
+    print(f"fixture training: coarse {first['coarse']:.3f} -> {last['coarse']:.3f}, fine {first['fine']:.3f} -> {last['fine']:.3f}, val IR {last['val_ir']:.3f}")
     assert last["coarse"] < 0.9 * first["coarse"] and last["fine"] < 0.9 * first["fine"]
     assert all(r["seconds"] > 0 and r["train_samples"] == 9 and r["val_samples"] == 3 for r in log)
     assert np.isfinite(last["val_ir"])
