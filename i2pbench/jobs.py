@@ -74,7 +74,7 @@ def _isolated(job: Job) -> IsolatedMethod:
     replaced otherwise."""
     global _WORKER
     zygote = _zygote(job.preload, job.hidden_paths)
-    key = json.dumps([job.method.describe(), job.model_dir, job.device, job.prior.key], sort_keys=True, default=str)
+    key = json.dumps([job.method.describe(), job.model_dir, job.device, job.prior.key if job.method.uses_prior else None], sort_keys=True, default=str)
     if _WORKER is not None and _WORKER[0] == key:
         return _WORKER[1]
     if _WORKER is not None:
@@ -154,7 +154,7 @@ def execute_job(job: Job) -> str:
     worker = None if in_process is not None else _isolated(job)
     predictions = []
     for sample in reader:
-        prior = prior_for(sample, job.prior, job.prior_seed)
+        prior = prior_for(sample, job.prior, job.prior_seed) if job.method.uses_prior else None
         if worker is None:
             predictions.append(_predict_in_process(in_process, sample, prior))
         else:

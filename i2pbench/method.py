@@ -1,12 +1,15 @@
 """The method interface every registration method implements, and the registry that finds methods.
 
-A method is a `Method` subclass with a strict dataclass `Config`. The runner builds it with
-`create_method(name, config_mapping)`, calls `fit(train_samples, fit_config, workdir)` once per
-distinct training set of the protocol's cells when `needs_training` is set (training samples carry
-their GT: training may use it; on a rerun `load(workdir)` replaces `fit`), then `predict(view, prior)`
-for each test sample. `view` is a `SampleView`: it carries
-the image, depth, intrinsics, cloud, colours and segments, never the GT pose or GT edges; touching
-those raises `LeakError`. `prior` is the seeded, perturbed pose prior (4x4 T_cam_from_cloud).
+A method is a `Method` subclass with a `name` and a strict dataclass `Config`. The runner builds it with
+`create_method(name, config_mapping)` (in an isolated worker process, `i2pbench.isolation`), calls
+`fit(train_samples, fit_config, workdir)` once per distinct training set when `needs_training` is set
+(training samples carry their GT: training may use it; on a rerun `load(workdir)` replaces `fit`), then
+`predict(view, prior)` for each test sample. `view` is a `SampleView`: the image, intrinsics, cloud,
+colours and segments, never the GT pose or GT edges (touching those raises `LeakError`), and the image's
+depth only when the method declares it in `inputs`. `prior` is the seeded, perturbed pose prior (4x4
+T_cam_from_cloud), or None for a method that sets `uses_prior = False` (it then answers once per sample
+for every prior level). Config fields marked `metadata={"inference_only": True}` do not change a trained
+model: rows that differ only there share one.
 
 Only a method that sets `uses_ground_truth = True` (the `oracle`) is handed the full `Sample`
 instead of a view; every result of such a method is marked privileged in the run's outputs.
@@ -133,6 +136,7 @@ class Method:
     uses_ground_truth: ClassVar[bool] = False
     needs_training: ClassVar[bool] = False
     inputs: ClassVar[frozenset[str]] = frozenset()  # optional inputs it reads: see OPTIONAL_INPUTS
+    uses_prior: ClassVar[bool] = True  # False: `predict` gets prior=None, and one answer per sample serves every prior level
 
     def __init__(self, config: Any = None, device: str = "cpu"):
         self.config = self.Config() if config is None else config

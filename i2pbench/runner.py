@@ -37,7 +37,7 @@ from .jobs import FIT_DONE, execute_fit, execute_job
 from .protocol import Protocol
 from .runfiles import RunFiles
 from .runplan import DEFAULT_DATA, DataIndex, FitJob, MethodSpec, Plan, make_plan, resolve_methods
-from .scoring import job_records, score_jobs
+from .scoring import score_jobs
 from .store import parameters_key, write_frame_atomic, write_json_atomic
 from .summary import json_ready, run_summary
 
@@ -248,7 +248,7 @@ def run_benchmark(
         if job.key in failed_jobs:
             files.job(job.key).mkdir(parents=True, exist_ok=True)
             write_json_atomic(files.job_spec(job.key), job.record())
-    todo = [j for j in plan.jobs if j.key not in failed_jobs and not files.predictions(j.key).exists()]
+    todo = list({j.key: j for j in plan.jobs if j.key not in failed_jobs and not files.predictions(j.key).exists()}.values())
     todo.sort(key=lambda j: (j.method.label, j.model_dir or "", j.prior.key))  # consecutive jobs reuse one isolated worker
     for outcome in _progress(map_tasks(execute_job, todo, executor, resources=_resources(device)), len(todo), "predicting", progress):
         outcome.result()  # a job-level error (the data changed under the run) is not a method's failure
@@ -259,7 +259,7 @@ def run_benchmark(
         "methods": resolved["methods"],
         "tests": _tests(plan),
         "missing_tests": plan.missing,
-        "jobs": [j.key for j in plan.jobs],
+        "jobs": [j.record() for j in plan.jobs],  # one per (job, prior level): levels of a prior-free method share a key
         "published": [to_mapping(r) for r in protocol.published],  # the paper's numbers, shown beside the measured ones
     }
     roots = {name: str(index.root.resolve()) for name, index in indexes.items()}
@@ -293,11 +293,10 @@ def score_run(
     config = load_run_config(files)
     failed = config.get("failed_jobs", {}) if failed is None else failed
     if records is None:
-        keys = config["run"]["jobs"]
-        unfinished = [k for k in keys if k not in failed and not files.predictions(k).is_file()]
+        records = config["run"]["jobs"]
+        unfinished = {r["key"] for r in records if r["key"] not in failed and not files.predictions(r["key"]).is_file()}
         if unfinished:
             raise NotFoundError(f"{files.root}: {len(unfinished)} job(s) have no predictions yet (an interrupted run): finish it with `i2pbench run` first")
-        records = job_records(files, keys)
     results = score_jobs(records, files.root, evaluation, executor, failed)
     summary = run_summary(config["run"], results, evaluation, {"versions": config["versions"], "device": config["device"], "jobs": {"total": len(config["run"]["jobs"]), "failed_training": len(failed)}})
     target = RunFiles(out) if out is not None else files

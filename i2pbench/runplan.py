@@ -123,6 +123,10 @@ class MethodSpec:
     def needs_training(self) -> bool:
         return bool(self.cls.needs_training)
 
+    @property
+    def uses_prior(self) -> bool:
+        return bool(self.cls.uses_prior)
+
     def instantiate(self, device: str = "cpu") -> Method:
         """A fresh instance of the method with this config (in whichever process runs the job)."""
         return self.cls(from_mapping(self.cls.Config, self.config, f"config of method '{self.label}'"), device=device)
@@ -364,11 +368,12 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[s
             model_dir = fit_of(method, cell).model_dir if method.needs_training else None
             for test in (tests[cell.name] if index is index_of(None, cell) else expand_tests(cell, index, protocol.samples.max_per_scene)[0]):
                 for level in protocol.prior.levels:
+                    # a method that ignores the prior answers once per sample: every level shares that job's predictions
+                    prior = {"prior": to_mapping(level), "prior_seed": protocol.prior.seed} if spec.uses_prior else {"prior": None}
                     key = parameters_key({
                         "method": spec.describe(), "label": spec.label, "model": model_dir and Path(model_dir).name, "cell": cell.name,
                         "test_label": test.label, "dataset": test.dataset, "scene": test.scene, "sample_ids": test.sample_ids,
-                        "data": index.fingerprint(test.dataset, test.scene), "prior": to_mapping(level), "prior_seed": protocol.prior.seed,
-                        "isolated": isolated, "version": __version__,
+                        "data": index.fingerprint(test.dataset, test.scene), **prior, "isolated": isolated, "version": __version__,
                     })  # fmt: skip
                     main = level == protocol.prior.main
                     jobs.append(Job(key, spec, cell.name, test, level, protocol.prior.seed, main, str(index.root), model_dir, str(files.job(key)), device, protocol.samples.time_limit_s, **isolation))

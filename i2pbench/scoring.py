@@ -121,11 +121,6 @@ def score_jobs(records: Sequence[dict[str, Any]], run_root: Path, config: EvalCo
     return frame[front + [c for c in frame.columns if c not in front]]
 
 
-def job_records(files: RunFiles, keys: Sequence[str]) -> list[dict[str, Any]]:
-    """The job.json records of finished jobs, in the given order."""
-    return [json.loads(files.job_spec(key).read_text()) for key in keys]
-
-
 def write_evaluation(out_dir: str | Path, results: pd.DataFrame, summary: dict[str, Any]) -> tuple[Path, Path]:
     """Write `results.parquet` and `summary.json` into `out_dir` (each atomically)."""
     out_dir = Path(out_dir)

@@ -136,7 +136,19 @@ class Trained(Method):
         return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior)
 
 
-for cls in (Counting, Peeking, CrashOnOne, Trained):
+class PriorFree(Method):
+    """Ignores the prior (declares it): answers an arbitrary fixed pose, counting its calls."""
+
+    name = "prior-free"
+    Config = CounterConfig
+    uses_prior = False
+
+    def predict(self, view, prior):
+        count(self.config, f"prior:{prior is None}")
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=np.eye(4))
+
+
+for cls in (Counting, Peeking, CrashOnOne, Trained, PriorFree):
     METHODS.register(cls)
 
 
@@ -435,3 +447,14 @@ def test_rows_and_cells_take_their_data_from_named_variants(tmp_path, data):
     assert jobs == {str(data.resolve()), str(other.resolve())}
     with pytest.raises(ConfigError, match="no data variant 'other'"):
         run_benchmark(protocol, data, tmp_path / "run2", ["on-other"])
+
+
+def test_a_method_that_ignores_the_prior_answers_once_for_every_prior_level(tmp_path, data):
+    log = tmp_path / "calls"
+    result = run(tmp_path, data, ["prior-free", "identity-prior"], configs={"prior-free": {"counter": str(log)}}, sweep="sweep = [[0.0, 0.0], [2.0, 0.05]]")
+    assert counted(log, "prior:True") == 2 * N_TEST  # 3 prior levels, one call per sample, and no prior handed over
+    rows = result.results[result.results["method"] == "prior-free"]
+    assert len(rows) == 3 * 2 * N_TEST and rows.groupby("sample_id")["RMSE"].nunique().max() == 1
+    assert len(rows["job"].unique()) == 2 and len(result.results.loc[result.results["method"] == "identity-prior", "job"].unique()) == 6
+    score = CliRunner().invoke(app, ["score", str(tmp_path / "run"), "--rr-threshold", "0.3"])
+    assert score.exit_code == 0, score.output

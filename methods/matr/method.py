@@ -34,6 +34,7 @@ class Matr(Method):
     name = "matr"
     Config = MatrConfig
     needs_training = True
+    uses_prior = False  # MATR matches without a prior: one answer per sample serves every prior level
 
     def __init__(self, config: MatrConfig | None = None, device: str = "cpu"):
         super().__init__(config, device)
