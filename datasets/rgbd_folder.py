@@ -88,6 +88,7 @@ class RGBDFolderConverter(Converter):
     """Self-collected RGB-D folders; see the module docstring."""
 
     name = "rgbd-folder"
+    scene_label = "SE-{n}"
     version = "1"
     Options = RGBDFolderOptions
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 STAMP = "demo.json"
-DEFAULT_METHODS = ("identity-prior", "oracle", "render-match")
+DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr")
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,10 @@
-"""Column and block labels as the paper writes them: 7-Scenes letters (C, F, ...), RG-1 / SC-1 / fr1 style
-prefixes for numbered scenes, the protocol's own `TRAIN->TEST` labels with a real arrow."""
+"""Column and block labels as the paper writes them: each dataset's own scene labels (its converter's
+`scene_letters`, e.g. 7-Scenes' C, F, ..., or `scene_label`, e.g. RG-{n}, fr{n}), the protocol's own
+`TRAIN->TEST` labels with a real arrow."""
 
 from __future__ import annotations
 
-# Short names of the 7-Scenes scenes as the paper writes them (C -> F = trained on Chess, tested on Fire).
-SEVEN_SCENES_LETTERS = {"chess": "C", "fire": "F", "heads": "H", "office": "O", "pumpkin": "P", "redkitchen": "K", "kitchen": "K", "stairs": "S"}
-# Dataset prefixes of the cross-dataset table (RG-1 = the first RGB-D Scenes v2 test scene).
-DATASET_PREFIX = {"rgbdv2": "RG", "scannet": "SC", "selfcollected": "SE", "self-collected": "SE", "tum": "fr"}
+from i2pbench.convert import CONVERTERS
 
 
 def scene_labels(names: list[str]) -> dict[str, str]:
@@ -23,12 +21,14 @@ def scene_labels(names: list[str]) -> dict[str, str]:
 
 
 def _dataset_labels(dataset: str, scenes: list[str]) -> dict[str, str]:
-    if all(s.lower() in SEVEN_SCENES_LETTERS for s in scenes):
-        return {s: SEVEN_SCENES_LETTERS[s.lower()] for s in scenes}
-    prefix = DATASET_PREFIX.get(dataset.lower())
+    converter = CONVERTERS.get(dataset) if dataset in CONVERTERS.names() else None
+    letters = converter.scene_letters if converter is not None else {}
+    if letters and all(s in letters for s in scenes):
+        return {s: letters[s] for s in scenes}
+    pattern = converter.scene_label if converter is not None else ""
     digits = {s: "".join(ch for ch in s if ch.isdigit()) for s in scenes}
-    if prefix and all(digits.values()) and len(set(digits.values())) == len(scenes):
-        return {s: f"{prefix}-{int(d)}" if prefix != "fr" else f"fr{int(d)}" for s, d in digits.items()}
+    if pattern and all(digits.values()) and len(set(digits.values())) == len(scenes):
+        return {s: pattern.format(n=int(d)) for s, d in digits.items()}
     initials = {s: s[:1].upper() for s in scenes}
     if len(set(initials.values())) == len(scenes):
         return initials

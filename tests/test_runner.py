@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -458,3 +458,29 @@ def test_a_method_that_ignores_the_prior_answers_once_for_every_prior_level(tmp_
     assert len(rows["job"].unique()) == 2 and len(result.results.loc[result.results["method"] == "identity-prior", "job"].unique()) == 6
     score = CliRunner().invoke(app, ["score", str(tmp_path / "run"), "--rr-threshold", "0.3"])
     assert score.exit_code == 0, score.output
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    counter: str = ""
+    topk: int = field(default=0, metadata={"inference_only": True})
+
+
+class TrainedWithTopk(Trained):
+    """Trained, with an inference-only field."""
+
+    name = "trained-topk"
+    Config = InferenceConfig
+
+
+METHODS.register(TrainedWithTopk)
+
+
+def test_rows_that_differ_in_inference_only_fields_share_one_trained_model(tmp_path, data):
+    log = tmp_path / "calls"
+    rows = [("trained-topk", None, {"counter": str(log)}), ("trained-top5", "trained-topk", {"counter": str(log), "topk": 5})]
+    result = run_benchmark(load_protocol(protocol_file(tmp_path / "p.toml")), data, tmp_path / "run", rows)
+    assert result.fits_run == 2 and counted(log, "fit:1") == 2  # one model per cell, not per row
+    assert set(result.results["method"]) == {"trained-topk", "trained-top5"} and (result.results["status"] == "ok").all()
+    changed = run_benchmark(load_protocol(protocol_file(tmp_path / "p.toml")), data, tmp_path / "run", [rows[0], ("trained-top9", "trained-topk", {"counter": str(log), "topk": 9})], overwrite=True)
+    assert changed.fits_run == 0 and changed.fits_skipped == 2 and counted(log, "fit:1") == 2  # a new inference-only value reuses them

@@ -71,6 +71,7 @@ class RgbdV2Options:
 
 class RgbdScenesV2(Converter):
     name = "rgbdv2"
+    scene_label = "RG-{n}"
     download = SOURCE
     depth_scale = 10000.0
     Options = RgbdV2Options

@@ -98,6 +98,7 @@ class ScanNetConverter(Converter):
     """ScanNet v2 scenes (exports or .sens) as RGB-D sequences; see the module docstring."""
 
     name = "scannet"
+    scene_label = "SC-{n}"
     download = SOURCE
     version = "1"
     depth_scale = 1000.0

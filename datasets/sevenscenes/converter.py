@@ -45,6 +45,7 @@ def read_split_file(path: Path) -> list[str]:
 
 class SevenScenes(Converter):
     name = "7scenes"
+    scene_letters = {"chess": "C", "fire": "F", "heads": "H", "office": "O", "pumpkin": "P", "redkitchen": "K", "stairs": "S"}
     download = SOURCE
     depth_scale = 1000.0
 

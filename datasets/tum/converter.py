@@ -116,6 +116,7 @@ class TumOptions:
 
 class TUM(Converter):
     name = "tum"
+    scene_label = "fr{n}"
     download = SOURCE
     depth_scale = 5000.0
     Options = TumOptions

@@ -40,6 +40,10 @@ class Converter:
     depth_scale: ClassVar[float] = 1000.0
     Options: ClassVar[type] = NoOptions
     download: ClassVar[Any] = None  # where its raw files come from (`i2pbench.download.spec`), for `i2pbench download`
+    # How reports label its scenes, as the paper does: fixed short names (7-Scenes letters), or a pattern
+    # for numbered scenes with {n} the scene's number (RGB-D v2 scene_03 -> RG-3).
+    scene_letters: ClassVar[dict[str, str]] = {}
+    scene_label: ClassVar[str] = ""
 
     def __init__(self, raw_root: str | Path, options: dict[str, Any] | None = None):
         self.raw_root = Path(raw_root)
