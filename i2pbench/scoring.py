@@ -11,7 +11,6 @@ again. Jobs whose method could not be trained are scored as `method_error` for e
 
 from __future__ import annotations
 
-import json
 import os
 from collections import defaultdict
 from collections.abc import Sequence
