@@ -118,6 +118,18 @@ class MediaEncoding:
 PNG_MEDIA = MediaEncoding("png", "png")  # what format_version 1 holds
 
 
+def name_problem(name: str) -> str | None:
+    """Why `name` cannot be a dataset, scene or sequence name (each becomes a folder and a part of the
+    sample id), or None: it must be non-empty, not `.` or `..`, and hold no path separator or NUL."""
+    if not name:
+        return "is empty"
+    if name in (".", ".."):
+        return "is a relative folder reference"
+    if any(c in name for c in ("/", "\\", "\0")):
+        return "holds a path separator"
+    return None
+
+
 def sample_id(dataset: str, scene: str, sequence: str, frame: int) -> str:
     """The unique id `dataset/scene/sequence/frame` of a sample."""
     return f"{dataset}/{scene}/{sequence}/{int(frame)}"

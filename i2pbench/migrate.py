@@ -40,8 +40,11 @@ def _update_parameters(dataset_dir: Path, scene: str, media: MediaEncoding) -> N
     manifest = read_manifest(dataset_dir)
     if manifest is None or scene not in manifest.get("scenes", {}):
         return
+    entry = manifest["scenes"][scene]
     manifest["parameters"] = _with_media(manifest.get("parameters", {}), media)
-    manifest["scenes"][scene]["parameters_key"] = parameters_key(manifest["parameters"])
+    if "parameters" in entry:  # scenes record their own parameters since --overwrite --scenes may mix them
+        entry["parameters"] = _with_media(entry["parameters"], media)
+    entry["parameters_key"] = parameters_key(entry.get("parameters", manifest["parameters"]))
     write_json_atomic(dataset_dir / "manifest.json", manifest)
 
 

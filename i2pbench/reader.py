@@ -7,6 +7,7 @@ without them (e.g. into DataLoader workers), which open the files again on first
 
 from __future__ import annotations
 
+import difflib
 import json
 import os
 from collections import OrderedDict
@@ -24,6 +25,7 @@ from . import imageio
 from .errors import FormatError, NotFoundError
 from .arrow_codec import split_fixed, split_list, split_struct_list
 from .format import CLOUD_ARRAYS, CLOUD_GLOB, CLOUD_SCHEMA, ENCODED_MEDIA, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, PNG_MEDIA, READABLE_VERSIONS, SCHEMAS
+from .manifest import verified_sha256
 from .sample import EDGE_DTYPE, Sample
 
 Cloud = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # points Nx3 float32, colours Nx3 uint8, seg3d
@@ -99,12 +101,15 @@ def cloud_groups(handle: pq.ParquetFile, path: Path | str = "<cloud table>") -> 
 
 
 class CloudIndex:
-    """The clouds of one scene folder: where each cloud_id lives, and its decoded arrays (LRU cached)."""
+    """The clouds of one scene folder: where each cloud_id lives, and its decoded arrays (LRU cached).
+    With `verify`, each cloud table's SHA-256 is checked against the dataset's manifest first."""
 
-    def __init__(self, scene_dir: Path):
+    def __init__(self, scene_dir: Path, verify: bool = False):
         self.files: dict[Path, pq.ParquetFile] = {}
         self.where: dict[str, tuple[Path, list[int]]] = {}
         for path in sorted(scene_dir.glob(CLOUD_GLOB)):
+            if verify:
+                verified_sha256(path)
             try:
                 handle = pq.ParquetFile(path)
                 _metadata(path, handle.schema_arrow)
@@ -305,7 +310,11 @@ class PartReader:
 
 class SampleReader:
     """Samples of a data root, filtered by dataset, scene, split and sample id; iterates part by part
-    and reads single samples (`read`, `get`) without decoding their neighbours in format_version 2."""
+    and reads single samples (`read`, `get`) without decoding their neighbours in format_version 2.
+
+    Every sample and cloud table is checked against the SHA-256 its dataset's manifest recorded the first
+    time this process opens it (`manifest.verified_sha256`), and a sample id found twice among the parts
+    is refused: either raises FormatError naming the files."""
 
     def __init__(self, root: str | os.PathLike, datasets=None, scenes=None, splits=None, sample_ids=None):
         self.root = Path(root)
@@ -320,24 +329,44 @@ class SampleReader:
         self._pid = os.getpid()
         self._open: dict[Path, PartReader] = {}
         self._clouds: dict[Path, CloudIndex] = {}
+        self._rows: dict[Path, pa.Table] | None = None
 
     def __getstate__(self) -> dict[str, Any]:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_pid", "_open", "_clouds")}  # handles and caches stay in their process
+        return {k: v for k, v in self.__dict__.items() if k not in ("_pid", "_open", "_clouds", "_rows")}  # handles and caches stay in their process
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._reset()
 
     def part(self, path: Path) -> PartReader:
-        """The open part (opened on first use in this process, also after a fork)."""
+        """The open part (opened and verified on first use in this process, also after a fork)."""
         path = Path(path)
         if self._pid != os.getpid():
             self._reset()
         if path not in self._open:
+            verified_sha256(path)
             if path.parent not in self._clouds:
-                self._clouds[path.parent] = CloudIndex(path.parent)
+                self._clouds[path.parent] = CloudIndex(path.parent, verify=True)
             self._open[path] = PartReader(path, self._clouds[path.parent])
         return self._open[path]
+
+    def _id_rows(self) -> dict[Path, pa.Table]:
+        """Per part, the `sample_id`, `split` and row group of every row (read once per process); a
+        sample id in two rows raises FormatError naming where both are."""
+        if self._pid != os.getpid():
+            self._reset()
+        if self._rows is None:
+            rows, seen = {}, {}
+            for part in self.parts:
+                reader = self.part(part)
+                table = reader.read_groups(range(reader.num_row_groups), ["sample_id", "split"])
+                rows[part] = table.append_column("group", pa.array(reader.group_of_rows()))
+                for sid in table["sample_id"].to_pylist():
+                    if sid in seen:
+                        raise FormatError(f"{part}: sample {sid} is also in {seen[sid]}: duplicate sample ids (a part copied under another name?)")
+                    seen[sid] = part
+            self._rows = rows
+        return self._rows
 
     def _filter(self, table: pa.Table) -> pa.Table:
         mask = None
@@ -350,10 +379,7 @@ class SampleReader:
 
     def _selected(self, part: Path) -> list[tuple[int, str]]:
         """(row group, sample_id) of the selected samples of a part, from its id columns only."""
-        reader = self.part(part)
-        table = reader.read_groups(range(reader.num_row_groups), ["sample_id", "split"])
-        table = table.append_column("group", pa.array(reader.group_of_rows()))
-        table = self._filter(table)
+        table = self._filter(self._id_rows()[part])
         return list(zip(table["group"].to_pylist(), table["sample_id"].to_pylist()))
 
     def index(self) -> list[tuple[Path, int, str]]:
@@ -394,11 +420,14 @@ class SampleReader:
         return reader.decode(table.slice(ids.index(sample_id), 1))[0]  # a slice: no copy of the media
 
     def get(self, sample_id: str) -> Sample:
-        """One sample by id; raises KeyError naming it when absent."""
+        """One sample by id; NotFoundError naming it (and the closest ids there are) when absent."""
         for part, group, sid in self.index():
             if sid == sample_id:
                 return self.read(part, group, sid)
-        raise NotFoundError(f"sample {sample_id} not found under {self.root}")
+        known = [sid for table in self._id_rows().values() for sid in table["sample_id"].to_pylist()]
+        close = difflib.get_close_matches(sample_id, known, n=5, cutoff=0.0) if known else []
+        hint = f"; {len(known)} samples there, e.g. {', '.join(close)}" if close else "; there are no samples there"
+        raise NotFoundError(f"sample {sample_id} not found under {self.root}{hint}")
 
 
 def read_samples(root: str | os.PathLike, **filters) -> list[Sample]:

@@ -27,7 +27,8 @@ from .protocol import Cell, PriorNoise, Protocol, Selection
 from .reader import SampleReader, find_parts, part_metadata
 from .runfiles import RunFiles
 from .sample import Sample
-from .store import parameters_key, read_manifest
+from .manifest import verified_sha256
+from .store import parameters_key, read_manifest, scene_files
 
 
 def even_subset(ids: Sequence[str], cap: int) -> list[str]:
@@ -66,12 +67,11 @@ class DataIndex:
         return sorted(sid for split in splits for sid in by_split.get(split, []))
 
     def fingerprint(self, dataset: str, scene: str) -> str:
-        """A hash of a scene's files: the manifest's SHA-256 entries, else part names, sizes and times."""
-        entry = ((read_manifest(self.root / dataset) or {}).get("scenes") or {}).get(scene)
-        if entry and entry.get("files"):
-            return parameters_key(entry["files"])
-        stats = [(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in self.parts[(dataset, scene)]]
-        return parameters_key(stats)
+        """A hash of a scene's files by their content: the SHA-256 of every sample and cloud table, each
+        checked against the manifest's (`manifest.verified_sha256`: FormatError naming a changed file),
+        so results computed on other bytes are never reused."""
+        scene_dir = self.root / dataset / scene
+        return parameters_key({p.name: verified_sha256(p) for p in scene_files(scene_dir)})
 
     def has_segments(self, dataset: str, scene: str) -> bool:
         """Whether every sample of a scene has seg2d and seg3d (from the parts' column statistics, no data read)."""

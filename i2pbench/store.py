@@ -29,13 +29,16 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .arrow_codec import binary_column, fixed_list, nested_list
-from .format import CLOUD_ARRAYS, CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, sample_compression
+from .errors import FormatError
+from .format import CLOUD_ARRAYS, CLOUD_GLOB, CLOUD_SCHEMA, CONVENTIONS, FORMAT_VERSION, MEDIA_COLUMNS, METADATA_KEY, PART_GLOB, SAMPLE_SCHEMA, MediaEncoding, name_problem, sample_compression
+from .manifest import MANIFEST, file_sha256, read_manifest, sha256_file
 from .reader import cloud_groups
 from .sample import CloudRow, Sample, samples_to_rows
 
+__all__ = ["MANIFEST", "read_manifest", "sha256_file"]  # re-exported: the manifest's helpers live in `manifest`
+
 log = logging.getLogger(__name__)
 
-MANIFEST = "manifest.json"
 SAMPLE_ROW_GROUP = 1  # one sample per row group: reading one sample reads nothing else
 BATCH_ROWS = 16  # samples turned into one Arrow table before they are written
 STATISTICS_COLUMNS = ("sample_id", "dataset", "scene", "sequence", "frame", "split", "cloud_id")  # min/max of media blobs help no one
@@ -84,15 +87,6 @@ def file_metadata(converter: str, converter_version: str, parameters: dict[str, 
     }
 
 
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def write_json_atomic(path: Path, payload: Any) -> None:
     """Write JSON through a temporary file and a rename."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -107,12 +101,6 @@ def write_frame_atomic(path: Path, frame: Any) -> None:
     os.replace(tmp, path)
 
 
-def read_manifest(dataset_dir: Path) -> dict[str, Any] | None:
-    """The dataset's manifest, or None when it has none."""
-    path = Path(dataset_dir) / MANIFEST
-    return json.loads(path.read_text()) if path.exists() else None
-
-
 def parameters_key(parameters: dict[str, Any]) -> str:
     """A short stable hash of conversion parameters, to tell whether a finished scene can be reused."""
     return hashlib.sha256(json.dumps(parameters, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -124,8 +112,17 @@ def scene_files(scene_dir: Path) -> list[Path]:
 
 
 def file_hashes(dataset_dir: Path, paths: Sequence[Path]) -> dict[str, str]:
-    """The manifest's `files` entry: SHA-256 by path relative to the dataset folder."""
-    return {str(p.relative_to(dataset_dir)): sha256_file(p) for p in paths}
+    """The manifest's `files` entry: SHA-256 by path relative to the dataset folder (kept in this
+    process's hash cache, so reading the files back here does not hash them again)."""
+    return {p.relative_to(dataset_dir).as_posix(): file_sha256(p) for p in paths}
+
+
+def check_name(kind: str, name: str) -> str:
+    """`name` when it can name a dataset, scene or sequence folder (`kind`); FormatError otherwise."""
+    problem = name_problem(name)
+    if problem:
+        raise FormatError(f"{kind} name {name!r} {problem}")
+    return name
 
 
 class _TableFiles:
@@ -159,7 +156,7 @@ class _TableFiles:
         self.close()
         final = []
         for tmp in self.temp:
-            path = tmp.with_name(tmp.name[1 : -len(".tmp")])
+            path = _final(tmp)
             os.replace(tmp, path)
             final.append(path)
         return final
@@ -215,6 +212,11 @@ class PartWriter:
             self.files.write(rows_to_table(self._rows, SAMPLE_SCHEMA, self.metadata), row_group_size=SAMPLE_ROW_GROUP)
             self._rows = []
 
+    def finish(self) -> None:
+        """Write the queued samples and close the temporary files."""
+        self._flush()
+        self.files.close()
+
     def commit(self) -> list[Path]:
         """Finish writing and rename the parts to `part-NNNNN.parquet`; returns their final paths."""
         self._flush()
@@ -226,10 +228,31 @@ class PartWriter:
         self.files.abort()
 
 
+@dataclass(frozen=True)
+class StagedScene:
+    """A scene written to temporary files, not in place yet: what `DatasetWriter.commit` renames and records
+    (picklable: a worker can write a scene and leave the commit to the process that owns the manifest)."""
+
+    scene: str
+    clouds: tuple[Path, ...]
+    parts: tuple[Path, ...]
+    splits: dict[str, int]
+    n_samples: int
+    n_clouds: int
+    skipped: tuple[dict[str, Any], ...]
+
+    def abort(self) -> None:
+        """Delete the temporary files."""
+        for path in (*self.clouds, *self.parts):
+            path.unlink(missing_ok=True)
+
+
 @dataclass
 class SceneWriter:
-    """Collects the samples and skipped frames of one scene (used inside `DatasetWriter.scene`)."""
+    """Collects the samples and skipped frames of one scene into temporary files (`DatasetWriter.scene`,
+    or `DatasetWriter.scene_writer` + `stage` + `DatasetWriter.commit`)."""
 
+    scene: str
     parts: PartWriter
     skipped: list[dict[str, Any]] = field(default_factory=list)
     splits: Counter = field(default_factory=Counter)
@@ -253,9 +276,25 @@ class SceneWriter:
     def count(self) -> int:
         return self.parts.count
 
+    def stage(self) -> StagedScene:
+        """Finish the temporary files (nothing is renamed yet)."""
+        self.parts.finish()
+        clouds = self.parts.clouds
+        clouds.files.close()
+        return StagedScene(self.scene, tuple(clouds.files.temp), tuple(self.parts.files.temp), dict(self.splits), self.count, len(clouds.ids), tuple(self.skipped))
+
+    def abort(self) -> None:
+        """Drop everything written so far."""
+        self.parts.abort()
+        self.parts.clouds.files.abort()
+
 
 class DatasetWriter:
-    """Writes one dataset under DATA/<dataset>/, scene by scene, keeping manifest.json up to date."""
+    """Writes one dataset under DATA/<dataset>/, scene by scene, keeping manifest.json up to date.
+
+    Every scene entry of the manifest records the parameters it was prepared with; the top-level
+    `parameters` are the latest run's, and `mixed_parameters` lists the scenes prepared with others (kept
+    when `--overwrite --scenes` redid only some scenes with new parameters)."""
 
     def __init__(
         self,
@@ -267,8 +306,7 @@ class DatasetWriter:
         overwrite: bool = False,
         media: MediaEncoding | None = None,
     ):
-        self.dataset_dir = Path(root) / dataset
-        self.dataset_dir.mkdir(parents=True, exist_ok=True)
+        self.dataset_dir = Path(root) / check_name("dataset", dataset)
         self.dataset = dataset
         self.parameters = parameters
         self.overwrite = overwrite
@@ -280,45 +318,75 @@ class DatasetWriter:
             "converter_version": converter_version,
             "scenes": {},
         }
-        self.manifest["format_version"] = FORMAT_VERSION
-        self.manifest["parameters"] = parameters
+        self.dataset_dir.mkdir(parents=True, exist_ok=True)
 
     def is_done(self, scene: str) -> bool:
-        """True when the scene was finished with the same parameters and its files are all there."""
+        """True when the scene was finished with the same parameters, has samples, and its files are all
+        there (a scene that gave no sample is tried again: its raw data may have been fixed)."""
         entry = self.manifest["scenes"].get(scene)
-        if self.overwrite or entry is None or entry.get("parameters_key") != self.key:
+        if self.overwrite or entry is None or entry.get("parameters_key") != self.key or not entry.get("n_samples"):
             return False
         return all((self.dataset_dir / rel).exists() for rel in entry["files"])
+
+    def scene_writer(self, scene: str) -> SceneWriter:
+        """A writer of one scene's temporary files (`stage` it, then `commit` the staged scene here or
+        after it came back from a worker)."""
+        scene_dir = self.dataset_dir / check_name("scene", scene)
+        scene_dir.mkdir(parents=True, exist_ok=True)
+        return SceneWriter(scene, PartWriter(scene_dir, self.metadata, CloudWriter(scene_dir, self.metadata)))
 
     @contextmanager
     def scene(self, scene: str) -> Iterator[SceneWriter]:
         """Write one scene atomically: on any exception nothing of it is kept."""
-        scene_dir = self.dataset_dir / scene
-        scene_dir.mkdir(parents=True, exist_ok=True)
-        clouds = CloudWriter(scene_dir, self.metadata)
-        writer = SceneWriter(PartWriter(scene_dir, self.metadata, clouds))
+        writer = self.scene_writer(scene)
         try:
             yield writer
         except BaseException:
-            writer.parts.abort()
-            clouds.files.abort()
+            writer.abort()
             raise
+        self.commit(writer.stage())
+
+    def commit(self, staged: StagedScene) -> None:
+        """Rename a staged scene's files into place (clouds first, then samples), delete the scene's files
+        it replaces, and record it in the manifest."""
+        scene_dir = self.dataset_dir / staged.scene
         old = set(scene_files(scene_dir))
-        paths = clouds.files.commit() + writer.parts.commit()
+        paths = [_final(p) for p in (*staged.clouds, *staged.parts)]
+        for tmp, path in zip((*staged.clouds, *staged.parts), paths):
+            os.replace(tmp, path)
         for stale in old - set(paths):
             stale.unlink()
-        reasons = Counter(s["reason"] for s in writer.skipped)
-        self.manifest["scenes"][scene] = {
+        scenes = self.manifest["scenes"]
+        scenes[staged.scene] = {
             "format_version": FORMAT_VERSION,
             "parameters_key": self.key,
-            "samples": dict(writer.splits),
-            "n_samples": writer.count,
-            "n_clouds": len(clouds.ids),
-            "skipped": dict(reasons),
-            "skipped_frames": writer.skipped,
+            "parameters": self.parameters,
+            "samples": dict(staged.splits),
+            "n_samples": staged.n_samples,
+            "n_clouds": staged.n_clouds,
+            "skipped": dict(Counter(s["reason"] for s in staged.skipped)),
+            "skipped_frames": list(staged.skipped),
             "files": file_hashes(self.dataset_dir, paths),
         }
+        self.manifest["format_version"] = min(e.get("format_version", 1) for e in scenes.values())
+        self.manifest["parameters"] = self.parameters
+        mixed = sorted(name for name, e in scenes.items() if e.get("parameters_key") != self.key)
+        self.manifest.pop("mixed_parameters", None)
+        if mixed:
+            self.manifest["mixed_parameters"] = mixed
         write_json_atomic(self.dataset_dir / MANIFEST, self.manifest)
+
+
+def _final(tmp: Path) -> Path:
+    """`.<name>.tmp` -> `<name>`."""
+    return tmp.with_name(tmp.name[1 : -len(".tmp")])
+
+
+def scene_parameters(manifest: dict[str, Any], scene: str) -> dict[str, Any]:
+    """The parameters a scene was prepared with: its own entry's, else (manifests written before scenes
+    recorded them) the dataset's."""
+    entry = manifest.get("scenes", {}).get(scene) or {}
+    return entry.get("parameters") or manifest.get("parameters") or {}
 
 
 def record_rewrite(dataset_dir: Path, scene: str, files: Sequence[Path], extra: dict[str, Any]) -> bool:

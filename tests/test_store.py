@@ -283,6 +283,9 @@ def test_corrupt_image_gives_error_naming_sample(tmp_path, encoding):
     table = pq.read_table(part)
     broken = table.set_column(table.schema.get_field_index("image"), "image", [[b"not a png"]])
     pq.write_table(broken, part)
+    with pytest.raises(FormatError, match=r"part-00000.parquet: SHA-256 differs"):  # the manifest's hash catches it first
+        list(SampleReader(tmp_path))
+    (tmp_path / "toy" / "manifest.json").unlink()  # written by another tool: the decoder names the sample
     with pytest.raises(FormatError, match=r"part-00000.parquet: sample toy/room/seq-01/0: (not a decodable|raw pixels are 9 bytes)"):
         list(SampleReader(tmp_path))
 
