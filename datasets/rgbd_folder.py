@@ -17,6 +17,7 @@ each image's own depth, GT = identity; a protocol must perturb the prior). Every
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,23 +89,22 @@ class RGBDFolderConverter(Converter):
     """Self-collected RGB-D folders; see the module docstring."""
 
     name = "rgbd-folder"
-    version = "1"
     Options = RGBDFolderOptions
+    layout = "RAW (or each sub-folder of RAW) holding color/<stem>.{png,jpg}, depth/<stem>.png and intrinsic.json, intrinsic.txt or K.txt"
+    world = "the frame of the capture's poses (identity poses when it has none)"
 
     def __init__(self, raw_root, options=None):
         super().__init__(raw_root, options)
         self.depth_scale = float(self.options.depth_scale)  # stored losslessly in the native unit
 
     def _captures(self) -> dict[str, Path]:
-        if (self.raw_root / "color").is_dir():
-            return {self.raw_root.name: self.raw_root}
-        return {p.name: p for p in sorted(self.raw_root.iterdir()) if (p / "color").is_dir()}
+        root = Path(os.path.abspath(self.raw_root))  # `--raw .` names the capture after the folder, not ''
+        if (root / "color").is_dir():
+            return {root.name: root}
+        return {p.name: p for p in sorted(root.iterdir()) if (p / "color").is_dir()}
 
     def discover_scenes(self) -> list[str]:
-        captures = sorted(self._captures())
-        if not captures:
-            raise ConversionError(f"{self.raw_root}: no capture folder (a folder with color/ and depth/)")
-        return captures
+        return sorted(self._captures())
 
     def capture_dir(self, scene: str) -> Path:
         captures = self._captures()

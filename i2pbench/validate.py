@@ -1,5 +1,6 @@
-"""Checks a data root against the I2P sample format (both versions): schema, lengths, poses, clouds,
-intrinsics, recomputed overlap, cloud references, and manifest hashes."""
+"""Checks a data root against the I2P sample format (both versions): schema, lengths, GT poses (finite,
+rigid, scorable, not near the identity), clouds, intrinsics, recomputed overlap, cloud references, and the
+manifest (readable, its hashes, every file listed)."""
 
 from __future__ import annotations
 
@@ -11,13 +12,17 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from .convert.overlap import sample_overlap
+from .errors import DataError
+from .evaluate import check_ground_truth
 from .format import SCHEMAS, SPLITS
-from .geometry import is_rigid, overlap_ratio
+from .geometry import is_near_identity, is_rigid
 from .reader import CloudIndex, FormatError, PartReader, find_parts
 from .sample import Sample
 from .store import MANIFEST, read_manifest, scene_files, sha256_file
 
 OVERLAP_TOLERANCE = 0.01
+NEAR_IDENTITY = (1.0, 0.01)  # degrees, metres: a GT this close to the identity registers a method that answers it
 
 
 @dataclass
@@ -53,8 +58,16 @@ def sample_problems(sample: Sample) -> list[str]:
     problems = []
     if sample.split not in SPLITS:
         problems.append(f"split {sample.split!r} is not one of {SPLITS}")
-    if not is_rigid(sample.T_cam_from_cloud):
-        problems.append("T_cam_from_cloud is not a finite rigid transform")
+    try:
+        check_ground_truth(sample)  # what scoring refuses, in scoring's words
+    except DataError as exc:
+        problems.append(f"data error: {exc}")
+    else:
+        if not is_rigid(sample.T_cam_from_cloud):
+            problems.append("T_cam_from_cloud is not a rigid transform within 1e-4")
+    if is_rigid(sample.T_cam_from_cloud, tol=1e-3) and is_near_identity(sample.T_cam_from_cloud, *NEAR_IDENTITY):
+        problems.append(f"the GT pose is within {NEAR_IDENTITY[0]} degree and {NEAR_IDENTITY[1] * 100:.0f} cm of the identity: "
+                        "a method answering the identity would register it (prepare it again: clouds are stored in a world or random frame)")
     if len(sample.points) == 0:
         problems.append("the cloud is empty")
     elif not np.isfinite(sample.points).all():
@@ -65,7 +78,7 @@ def sample_problems(sample: Sample) -> list[str]:
     if sample.depth is not None and not sample.depth_scale > 0:
         problems.append(f"depth_scale must be positive, is {sample.depth_scale}")
     if not problems and len(sample.points):
-        recomputed = overlap_ratio(sample.points, sample.T_cam_from_cloud, sample.intrinsics, sample.width, sample.height, sample.depth_m)
+        recomputed = sample_overlap(sample)
         if not abs(recomputed - sample.overlap) <= OVERLAP_TOLERANCE:
             problems.append(f"stored overlap {sample.overlap:.4f} differs from recomputed {recomputed:.4f}")
     problems.extend(graph_problems(sample))
@@ -136,10 +149,16 @@ def validate_part(path: Path, report: ValidationReport, seen_ids: set[str], clou
 
 def validate_manifest(dataset_dir: Path, parts: list[Path], report: ValidationReport) -> None:
     """Compare a dataset's parts with its manifest (absent manifest: a warning)."""
-    manifest = read_manifest(dataset_dir)
+    try:
+        manifest = read_manifest(dataset_dir)
+    except FormatError as exc:
+        report.errors.append(str(exc))
+        return
     if manifest is None:
         report.warnings.append(f"{dataset_dir}: no {MANIFEST} (written by another tool?); hashes not checked")
         return
+    if manifest.get("mixed_parameters"):
+        report.warnings.append(f"{dataset_dir}: scene(s) {manifest['mixed_parameters']} were prepared with other parameters than the dataset's (see their entries in {MANIFEST})")
     listed = {}
     for scene, entry in manifest.get("scenes", {}).items():
         listed.update(entry.get("files", {}))

@@ -10,14 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 import indoor_fixtures as fx
 from i2pbench.config import ConfigError
 from i2pbench.convert import CONVERTERS, ConversionError, Converter, FrameRef, PrepareConfig
 from i2pbench.errors import PluginError
 from i2pbench.executor import ExecutorConfig
-from i2pbench.convert.pipeline import TaskRunner, prepare
+from i2pbench.convert.pipeline import prepare
+from i2pbench.convert.tasks import TaskRunner
 from i2pbench.convert.registration import register_depth, register_depth_by_points
 from i2pbench.frames import RGBDFrame
 from i2pbench.geometry import backproject, invert, perturb_pose, pixel_index, project, transform, visible_points
@@ -179,13 +180,14 @@ def test_sevenscenes_samples_splits_and_gt(raw7, out7):
     assert_valid(out7)
 
 
-def test_single_pairing_is_identity_and_resumes(raw7, tmp_path):
+def test_single_pairing_is_in_the_world_frame_and_resumes(raw7, tmp_path):
     conv = CONVERTERS.get("7scenes")(raw7)
     summary = prepare(conv, tmp_path, PrepareConfig(pairing="single", stride=2), progress=False)
     samples = read_samples(tmp_path)
     assert sorted(s.frame for s in samples) == [0, 0, 2, 2] and summary.n_samples == 4
-    for s in samples:
-        np.testing.assert_allclose(s.T_cam_from_cloud, np.eye(4), atol=1e-12)
+    for s in samples:  # the cloud is the image's own depth, stored in 7-Scenes' world frame: GT = inv(pose)
+        assert s.source["cloud_frame"]["frame"] == "world"
+        np.testing.assert_allclose(s.T_cam_from_cloud, invert(fx.pose_at(s.frame, int(s.sequence[-1]))), atol=1e-6)
         assert s.source["cloud"]["fused_frames"] == [s.frame]
         assert_gt_right(s)
     again = prepare(conv, tmp_path, PrepareConfig(pairing="single", stride=2), progress=False)
@@ -444,11 +446,16 @@ def test_tum_real_groundtruth_parses_and_associates(realdata, tmp_path):
     np.testing.assert_allclose(conv.camera("freiburg1_xyz")[0][0], [517.3, 0, 318.6])
     refs = conv.frame_refs("freiburg1_xyz", "freiburg1_xyz")
     with_pose = [r for r in refs if r.info["pose"] is not None]
-    assert all(r.info["timestamp"] < stamps[0] - 0.02 for r in refs if r.info["pose"] is None)
-    assert len(with_pose) == sum(np.min(np.abs(stamps[:, None] - rgb[None]), axis=0) <= 0.02) > 20
-    for r in with_pose:
-        k = int(np.argmin(np.abs(stamps - r.info["timestamp"])))
-        assert r.info["pose"] == poses[k].tolist() and abs(r.info["pose_timestamp"] - r.info["timestamp"]) <= 0.02
+    assert all(r.info["timestamp"] < stamps[0] for r in refs if r.info["pose"] is None)
+    assert len(with_pose) == sum(rgb >= stamps[0]) > 20
+    for r in with_pose:  # interpolated between the two bracketing ground-truth poses
+        t = r.info["timestamp"]
+        k = int(np.searchsorted(stamps, t))
+        assert r.info["pose_timestamps"] == [stamps[k - 1], stamps[k]] and stamps[k - 1] <= t <= stamps[k]
+        alpha = (t - stamps[k - 1]) / (stamps[k] - stamps[k - 1])
+        np.testing.assert_allclose(r.info["pose"][:3], (1 - alpha) * poses[k - 1, :3] + alpha * poses[k, :3], atol=1e-12)
+        expected = Slerp([0, 1], Rotation.from_quat(poses[k - 1 : k + 1, 3:]))(alpha)
+        assert (Rotation.from_quat(r.info["pose"][3:]) * expected.inv()).magnitude() < 1e-9
         assert r.info["depth_timestamp"] == pytest.approx(r.info["timestamp"] + 0.007)
 
 

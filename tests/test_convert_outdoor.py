@@ -21,6 +21,7 @@ from i2pbench.convert import ConversionError, CONVERTERS
 from i2pbench.convert.config import PrepareConfig
 from i2pbench.convert.pipeline import prepare
 from i2pbench.datasets.kitti import converter as kitti
+from i2pbench.datasets.kitti import raw as kraw
 from i2pbench.datasets.scannet import sens
 from i2pbench.reader import SampleReader
 from i2pbench.store import read_manifest
@@ -275,7 +276,7 @@ def kitti_raw(tmp_path_factory) -> Path:
     (seq / "calib.txt").write_text("".join(f"{k}: {' '.join(f'{v:.12e}' for v in vals)}\n" for k, vals in P_KITTI.items()))
     poses = [street_pose(i) for i in range(KITTI_FRAMES)]
     np.savetxt(root / "poses" / "00.txt", np.array([p[:3].reshape(12) for p in poses]), fmt="%.9e")
-    calib = kitti.read_calib(seq / "calib.txt")
+    calib = kraw.read_calib(seq / "calib.txt")
     for i, pose in enumerate(poses):
         lidar_scan(pose @ calib.Tr).tofile(seq / "velodyne" / f"{i:06d}.bin")
         for folder, name in (("image_2", "P2"), ("image_3", "P3")):
@@ -296,7 +297,7 @@ def kitti_left(kitti_raw, tmp_path_factory) -> Path:
 
 
 def test_kitti_calib_camera_model(kitti_raw):
-    calib = kitti.read_calib(kitti_raw / "sequences" / "00" / "calib.txt")
+    calib = kraw.read_calib(kitti_raw / "sequences" / "00" / "calib.txt")
     for name in ("P2", "P3"):
         K, cam_from_cam0 = calib.camera(name)
         P = np.array(P_KITTI[name]).reshape(3, 4)
@@ -318,7 +319,12 @@ def test_kitti_samples(kitti_raw, kitti_left):
         raw = cv2.cvtColor(cv2.imread(str(kitti_raw / "sequences/00/image_2" / f"{s.frame:06d}.png")), cv2.COLOR_BGR2RGB)
         np.testing.assert_array_equal(s.image[52:428], raw[:, 300:940])
         assert not s.image[:52].any() and not s.image[428:].any()
-        np.testing.assert_allclose(s.T_cam_from_cloud, kitti.read_calib(kitti_raw / "sequences/00/calib.txt").camera("P2")[1])
+        # the cloud is in a random frame re-centred on it: composed with T_cloud_from_world, the GT is camera 2's pose
+        T_cloud_world = np.array(s.source["cloud_frame"]["T_cloud_from_world"]).reshape(4, 4)
+        cam_from_cam0 = kraw.read_calib(kitti_raw / "sequences/00/calib.txt").camera("P2")[1]
+        assert s.source["cloud_frame"]["frame"] == "random" and not geometry.is_near_identity(s.T_cam_from_cloud, 30, 1.0)
+        np.testing.assert_allclose(s.T_cam_from_cloud @ T_cloud_world, cam_from_cam0 @ geometry.invert(street_pose(s.frame)), atol=1e-9)
+        assert np.linalg.norm(s.points.mean(axis=0)) < 2.0  # re-centred: float32 keeps its precision far from the origin
         assert s.source["fused_scans"] == [j for j in range(s.frame - 2, s.frame + 3) if 0 <= j < KITTI_FRAMES]
         coloured = s.colors.astype(int).sum(1) > 0
         assert s.source["uncoloured_points"] == int((~coloured).sum())
@@ -328,8 +334,8 @@ def test_kitti_samples(kitti_raw, kitti_left):
         assert coloured[in_image].mean() > 0.9
         # Fusion chain: a coloured point's colour is the texture at its world position (checked within
         # 20 m, where a pixel's footprint on the road stays well below a texture cell).
-        world = geometry.transform(street_pose(s.frame), s.points.astype(np.float64))
-        near = coloured & (s.points[:, 2] < 20)
+        world = geometry.transform(geometry.invert(T_cloud_world), s.points.astype(np.float64))
+        near = coloured & (geometry.transform(geometry.invert(street_pose(s.frame)), world)[:, 2] < 20)
         assert np.mean(np.abs(texture(world[near], STREET_CELL).astype(int) - s.colors[near].astype(int)).max(1) <= 10) > 0.93
         check_projection(s, max_colour_diff=10)
     validate_ok(kitti_left)
@@ -338,7 +344,7 @@ def test_kitti_samples(kitti_raw, kitti_left):
 def test_kitti_right_camera_scale_and_lidar_frame(kitti_raw, kitti_left, tmp_path):
     options = {"fuse_scans": 2, "camera": "right", "max_depth_scale": 5.0, "cloud_frame": "lidar"}
     prepare(CONVERTERS.get("kitti")(kitti_raw, options), tmp_path, KITTI_CONFIG, progress=False)
-    calib = kitti.read_calib(kitti_raw / "sequences" / "00" / "calib.txt")
+    calib = kraw.read_calib(kitti_raw / "sequences" / "00" / "calib.txt")
     _, cam_from_cam0 = calib.camera("P3")
     for s in SampleReader(tmp_path):
         scale = s.source["cloud_scale"]
@@ -346,7 +352,7 @@ def test_kitti_right_camera_scale_and_lidar_frame(kitti_raw, kitti_left, tmp_pat
         assert np.linalg.norm(s.points, axis=1).max() == pytest.approx(5.0, rel=1e-5)
         expected = cam_from_cam0 @ calib.Tr
         expected[:3, 3] *= scale
-        np.testing.assert_allclose(s.T_cam_from_cloud, expected, atol=1e-12)
+        np.testing.assert_allclose(s.T_cam_from_cloud, expected, atol=1e-8)  # Tr is orthonormal to 1e-7 only: inv(inv(Tr)) != Tr exactly
         # dividing points and translation by the scale gives metres: the cloud back in cam0 is on the texture
         metres = geometry.transform(calib.Tr, s.points.astype(np.float64) / scale)
         near = (s.colors.astype(int).sum(1) > 0) & (geometry.transform(geometry.invert(calib.Tr), metres)[:, 2] < 20)
@@ -398,14 +404,14 @@ def test_kitti_on_synth_object_ids(tmp_path):
     prepare(CONVERTERS.get("kitti")(raw, {"fuse_scans": 1}), tmp_path / "out", PrepareConfig(voxel=0.05, min_overlap=0.1), progress=False)
     samples = list(SampleReader(tmp_path / "out"))
     assert [s.frame for s in samples] == [0, 1, 2]
-    seq = kitti.KittiSequence.open(raw, "00", "left")
+    seq = kraw.KittiSequence.open(raw, "00", "left")
     for s in samples:
         # object id of each stored point: that of the nearest raw point of the fused scans
         scans, ids = [], []
         for j in s.source["fused_scans"]:
-            scans.append(geometry.transform(geometry.invert(seq.poses[s.frame]) @ seq.poses[j] @ seq.calib.Tr, kitti.read_scan(seq.scan_path(j)).astype(np.float64)))
+            scans.append(geometry.transform(geometry.invert(seq.poses[s.frame]) @ seq.poses[j] @ seq.calib.Tr, kraw.read_scan(seq.scan_path(j)).astype(np.float64)))
             ids.append(synth.read_oracle(seq.scan_path(j)))
-        distance, nearest = cKDTree(np.concatenate(scans)).query(s.points)
+        distance, nearest = cKDTree(np.concatenate(scans)).query(cam0_points(s, seq))
         point_ids = np.concatenate(ids)[nearest]
         pixel_ids = synth.read_oracle(seq.image_path(s.frame))
 
@@ -421,12 +427,18 @@ def test_kitti_on_synth_object_ids(tmp_path):
     validate_ok(tmp_path / "out")
 
 
+def cam0_points(sample, seq: kraw.KittiSequence) -> np.ndarray:
+    """A KITTI sample's points in its frame's rectified cam0 coordinates (via the recorded cloud frame)."""
+    T_cloud_world = np.array(sample.source["cloud_frame"]["T_cloud_from_world"]).reshape(4, 4)
+    return geometry.transform(geometry.invert(seq.poses[sample.frame]) @ geometry.invert(T_cloud_world), sample.points.astype(np.float64))
+
+
 # --- KITTI real sample (../shared/realdata) --------------------------------------------------------
-def real_kitti(realdata: Path) -> kitti.KittiSequence:
+def real_kitti(realdata: Path) -> kraw.KittiSequence:
     root = realdata / "kitti_odometry" / "otf-calibnet_seq00"
     if not (root / "dataset" / "sequences" / "00" / "velodyne").is_dir():
         pytest.skip("KITTI real sample not found")
-    return kitti.KittiSequence.open(root, "00", "right")
+    return kraw.KittiSequence.open(root, "00", "right")
 
 
 def test_kitti_real_projection_on_structures(realdata):
@@ -435,7 +447,7 @@ def test_kitti_real_projection_on_structures(realdata):
     seq = real_kitti(realdata)
     K, cam_from_cam0 = seq.calib.camera("P3")
     for frame in (1, 5):
-        scan = kitti.read_scan(seq.scan_path(frame)).astype(np.float64)
+        scan = kraw.read_scan(seq.scan_path(frame)).astype(np.float64)
         uv, z = geometry.project(geometry.transform(cam_from_cam0 @ seq.calib.Tr, scan), K)
         _, _, inside = geometry.pixel_index(uv, *KITTI_SIZE)
         assert inside.sum() > 15_000 and inside.sum() / (z > 0).sum() > 0.25  # measured: ~19k, 31 %
@@ -460,8 +472,8 @@ def test_kitti_real_pose_compensation(realdata):
     (median and 90th-percentile nearest-neighbour distance of above-road points within 40 m)."""
     seq = real_kitti(realdata)
     for i in (1, 3):
-        tree = cKDTree(geometry.transform(seq.calib.Tr, kitti.read_scan(seq.scan_path(i)).astype(np.float64)))
-        scan = kitti.read_scan(seq.scan_path(i + 1)).astype(np.float64)
+        tree = cKDTree(geometry.transform(seq.calib.Tr, kraw.read_scan(seq.scan_path(i)).astype(np.float64)))
+        scan = kraw.read_scan(seq.scan_path(i + 1)).astype(np.float64)
         stats = {}
         for name, T in (("poses", geometry.invert(seq.poses[i]) @ seq.poses[i + 1] @ seq.calib.Tr), ("none", seq.calib.Tr)):
             moved = geometry.transform(T, scan)
@@ -536,7 +548,8 @@ def test_rgbd_folder_pose_files_and_k_txt(tmp_path):
     samples = list(SampleReader(tmp_path / "out"))
     assert [s.frame for s in samples] == [0, 1, 2]
     for s in samples:
-        np.testing.assert_allclose(s.T_cam_from_cloud, geometry.invert(room_pose(s.frame)) @ room_pose(0), atol=1e-6)
+        T_cloud_world = np.array(s.source["cloud_frame"]["T_cloud_from_world"]).reshape(4, 4)
+        np.testing.assert_allclose(s.T_cam_from_cloud, geometry.invert(room_pose(s.frame)) @ geometry.invert(T_cloud_world), atol=1e-6)
         check_projection(s)
 
 
@@ -548,7 +561,10 @@ def test_rgbd_folder_without_poses(tmp_path):
     samples = list(SampleReader(tmp_path / "out"))
     assert len(samples) == 2
     for s in samples:
-        np.testing.assert_array_equal(s.T_cam_from_cloud, np.eye(4))
+        # no poses: the world is the camera itself, so the cloud gets a random frame and the GT is its inverse
+        T_cloud_world = np.array(s.source["cloud_frame"]["T_cloud_from_world"]).reshape(4, 4)
+        assert s.source["cloud_frame"]["frame"] == "random" and not geometry.is_near_identity(s.T_cam_from_cloud, 5, 0.05)
+        np.testing.assert_allclose(s.T_cam_from_cloud, geometry.invert(T_cloud_world), atol=1e-12)
         check_projection(s)
     validate_ok(tmp_path / "out")
 

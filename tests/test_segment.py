@@ -256,7 +256,7 @@ def test_segment_command_rewrites_parts_in_place_with_fresh_hashes(tmp_path):
         for k in range(3):
             scene.add(toy_sample(k, frame=k))
     before = read_manifest(tmp_path / "toy")
-    main(tmp_path, segmenter="slic", dataset=None, raw=None, options=None)
+    main(tmp_path, segmenter="slic", dataset=None, raw=None, options=None, own_frame=False, executor="local", workers=1, address=None)
     after = read_manifest(tmp_path / "toy")
     part = "room/part-00000.parquet"
     assert after["scenes"]["room"]["files"][part] == sha256_file(tmp_path / "toy" / part) != before["scenes"]["room"]["files"][part]
@@ -305,18 +305,20 @@ def kitti_point_ids(raw, sample: Sample, voxel: float) -> np.ndarray:
     true id)."""
     from scipy.spatial import cKDTree
 
-    from i2pbench.datasets.kitti import converter as kitti
+    from i2pbench.datasets.kitti import raw as kraw
     from i2pbench.synth import read_oracle
 
-    seq = kitti.KittiSequence.open(raw, sample.scene, "left")
+    seq = kraw.KittiSequence.open(raw, sample.scene, "left")
     scans, ids = [], []
     for j in sample.source["fused_scans"]:
         T = invert(seq.poses[sample.frame]) @ seq.poses[j] @ seq.calib.Tr
-        scans.append(transform(T, kitti.read_scan(seq.scan_path(j)).astype(np.float64)))
+        scans.append(transform(T, kraw.read_scan(seq.scan_path(j)).astype(np.float64)))
         ids.append(read_oracle(seq.scan_path(j)).astype(np.int64))
     tree, ids = cKDTree(np.concatenate(scans)), np.concatenate(ids)
-    truth = ids[tree.query(sample.points)[1]]
-    mixed = np.array([np.ptp(ids[near]) > 0 for near in tree.query_ball_point(sample.points, voxel)])
+    T_cloud_world = np.array(sample.source["cloud_frame"]["T_cloud_from_world"]).reshape(4, 4)
+    points = transform(invert(seq.poses[sample.frame]) @ invert(T_cloud_world), sample.points.astype(np.float64))
+    truth = ids[tree.query(points)[1]]
+    mixed = np.array([np.ptp(ids[near]) > 0 for near in tree.query_ball_point(points, voxel)])
     return np.where(mixed, -1, truth)
 
 

@@ -38,7 +38,7 @@ def test_each_fault_is_named(tmp_path):
     empty.points, empty.colors = empty.points[:0], empty.colors[:0]
     write(tmp_path, [bad_pose, bad_overlap, bad_k, empty])
     errors = "\n".join(validate_data(tmp_path).errors)
-    assert "toy/room/seq-01/0: T_cam_from_cloud is not a finite rigid transform" in errors
+    assert "toy/room/seq-01/0: data error: sample toy/room/seq-01/0: its ground-truth T_cam_from_cloud is not a finite rigid transform" in errors
     assert "toy/room/seq-01/1: stored overlap 0.5000 differs from recomputed 1.0000" in errors
     assert "toy/room/seq-01/2: focal lengths must be positive" in errors
     assert "toy/room/seq-01/3: the cloud is empty" in errors

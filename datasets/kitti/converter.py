@@ -1,22 +1,29 @@
 """KITTI odometry -> I2P samples: one colour image against a LiDAR cloud fused from nearby scans.
 
-Native layout: `sequences/NN/{image_2|image_3}/NNNNNN.png`, `sequences/NN/velodyne/NNNNNN.bin`
-(float32 x y z reflectance), `sequences/NN/calib.txt` (P0..P3 3x4 rectified projections, `Tr` velodyne
--> rectified cam0) and `poses/NN.txt` (row-major 3x4, cam0 of frame i -> cam0 of frame 0).
+Native layout (`raw.py`, found at or below RAW): `sequences/NN/{image_2|image_3}/NNNNNN.png`,
+`sequences/NN/velodyne/NNNNNN.bin`, `sequences/NN/calib.txt`, `poses/NN.txt`.
 
 The cloud of frame i is built from scans i-k..i+k: scan j is moved into the rectified cam0 frame of
 frame i by `inv(pose_i) @ pose_j @ Tr` and cropped to the camera's view (the real image area kept
 in the stored image, widened by `fov_margin` pixels, at least `min_depth` in front of the camera); the
 union is voxel-downsampled (`--voxel`), capped (`--max-points`) and coloured from the
 colour images of the fused frames that see each point (frame i first, then by distance in time);
-points no camera saw keep colour 0 and are counted in `source["uncoloured_points"]`.
+points no camera saw keep colour 0 and are counted in `source["uncoloured_points"]`. Every pose used
+goes through the pipeline's pose check (`convert.loading.checked_pose`): frame i's own pose failing it
+skips the frame (`nonfinite_pose`, `bad_pose`, `missing_pose`), a neighbour's leaves its scan out
+(`source["missing_scans"]`); a frame with an image but no scan (or the reverse) is skipped as
+`missing_file`.
 
 Camera model: P = K [I | t] for the rectified cameras, so K = P[:, :3] and t = K^-1 P[:, 3] is the
-camera's offset from cam0; `T_cam_from_cloud` = [I | t] in the default `cloud_frame="camera"` (cloud in
-frame-i cam0 coordinates) or [I | t] @ Tr with `cloud_frame="lidar"` (cloud in frame-i velodyne
-coordinates). The image is centre-cropped / zero-padded to the stored size (640x480) with the
-principal point shifted (`geometry.crop_pad`; offsets in `source["crop_pad"]`); `depth` is null.
-The shared `pairing`, `fragment_frames` and `max_depth` settings do not apply (LiDAR reaches 80 m).
+camera's offset from cam0. The cloud is stored (`cloud_frame`) in a seeded random frame re-centred on
+it (`world`, the default: KITTI's world is cam0 of frame 0, a camera, see `convert.cloudframe`), or in
+frame i's rectified cam0 (`camera`: T_cam_from_cloud = [I | t], a pure translation) or velodyne frame
+(`lidar`: [I | t] @ Tr). `source["cloud_frame"]["T_cloud_from_world"]` maps world (cam0 of frame 0)
+coordinates to the cloud's. The image is centre-cropped / zero-padded to the stored size (640x480) with
+the principal point shifted (`geometry.crop_pad`; offsets in `source["crop_pad"]`); `depth` is null.
+The overlap counts only points landing on real pixels and uses the voxel-footprint visibility test of
+`convert.overlap` (recorded in `source["visibility"]`). The shared `pairing`, `fragment_frames` and
+`max_depth` settings do not apply (LiDAR reaches 80 m).
 
 `max_depth_scale` (off by default) multiplies the stored cloud by s = max_depth_scale / (largest point
 distance from the cloud origin) and the translation of `T_cam_from_cloud` by the same s, so that
@@ -28,97 +35,35 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from i2pbench import geometry
 from i2pbench.config import ConfigError
 from .download import SOURCE
-from i2pbench.convert import ConversionError, Converter, FrameError, FrameRef, FrameSkip
+from i2pbench.convert import Converter, FrameError, FrameRef, FrameSkip
 from i2pbench.convert.cloud import cap_points, voxel_downsample
+from i2pbench.convert.cloudframe import CloudFrame, choose_cloud_frame, recorded_frame
 from i2pbench.convert.config import PrepareConfig
 from i2pbench.convert.hooks import ContributingFrame
+from i2pbench.convert.overlap import overlap, padded_area, visibility_spec
 from i2pbench.convert.pairing import PairingTask
-from i2pbench.convert.rawio import read_colour
 from i2pbench.sample import Sample
 
+from .raw import CAMERAS, LAYOUT, FrameCache, KittiSequence, dataset_root, discover_sequences
+
 DATASET = "kitti"
+WORLD = "rectified cam0 of the sequence's first frame (KITTI's poses/NN.txt)"
+CLOUD_FRAMES = ("world", "camera", "lidar")
 # z-buffer splat for the colouring visibility test: 1 px keeps far grazing road points of dense
 # fused clouds visible while still hiding points behind nearer surfaces
 COLOUR_SPLAT_RADIUS = 1
-CAMERAS = {"left": ("image_2", "P2"), "right": ("image_3", "P3")}
 SPLIT_SCHEMES = {
     # DeepI2P / CorrI2P / CoFiI2P (and the Hg-I2P comparison table that follows them)
     "corri2p": {"train": range(0, 9), "test": range(9, 11)},
     # 2D3D-MATR-style three-way split
     "matr": {"train": range(0, 6), "val": range(6, 8), "test": range(8, 11)},
 }
-
-
-@dataclass(frozen=True)
-class KittiCalib:
-    """The projections P0..P3 (3x4) and Tr (4x4, velodyne -> rectified cam0) of a sequence."""
-
-    P: dict[str, np.ndarray]
-    Tr: np.ndarray
-
-    def camera(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """K (3x3) and T_cam_from_cam0 (4x4, a pure translation) of projection `name` (e.g. "P2")."""
-        P = self.P[name]
-        K = P[:, :3].copy()
-        t = np.linalg.solve(K, P[:, 3])
-        return K, geometry.make_pose(np.eye(3), t)
-
-
-def read_calib(path: str | os.PathLike) -> KittiCalib:
-    """Parse `calib.txt` (`KEY: 12 numbers` lines; `Tr` or `Tr_velo_to_cam`)."""
-    path = Path(path)
-    values: dict[str, np.ndarray] = {}
-    for line in path.read_text().splitlines():
-        if ":" not in line:
-            continue
-        key, rest = line.split(":", 1)
-        numbers = np.array(rest.split(), float)
-        if numbers.size != 12:
-            raise ConversionError(f"{path}: {key.strip()} has {numbers.size} numbers, expected 12")
-        values[key.strip()] = numbers.reshape(3, 4)
-    tr = values.get("Tr", values.get("Tr_velo_to_cam"))
-    missing = [k for k in ("P0", "P2", "P3") if k not in values] + ([] if tr is not None else ["Tr"])
-    if missing:
-        raise ConversionError(f"{path}: missing {', '.join(missing)}")
-    Tr = np.vstack([tr, [0, 0, 0, 1]])
-    return KittiCalib({k: v for k, v in values.items() if k.startswith("P")}, Tr)
-
-
-def read_poses(path: str | os.PathLike) -> np.ndarray:
-    """(N, 4, 4) cam0-to-world poses from `poses/NN.txt` (12 row-major numbers a line)."""
-    path = Path(path)
-    try:
-        rows = np.loadtxt(path, ndmin=2)
-    except ValueError as exc:
-        raise ConversionError(f"{path}: {exc}") from None
-    if rows.shape[1] != 12:
-        raise ConversionError(f"{path}: {rows.shape[1]} numbers a line, expected 12")
-    poses = np.tile(np.eye(4), (len(rows), 1, 1))
-    poses[:, :3, :] = rows.reshape(-1, 3, 4)
-    return poses
-
-
-def read_scan(path: str | os.PathLike) -> np.ndarray:
-    """(N, 3) float32 velodyne points of a `.bin` scan (reflectance dropped); raises FrameError
-    (`missing_file` or `corrupt_scan`) naming the file."""
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-    except FileNotFoundError:
-        raise FrameError("missing_file", path, "scan does not exist") from None
-    if size % 16 or size == 0:
-        raise FrameError("corrupt_scan", path, f"{size} bytes is not a positive multiple of 16 (4 float32 a point)")
-    points = np.fromfile(path, "<f4").reshape(-1, 4)[:, :3]
-    if not np.isfinite(points).all():
-        raise FrameError("corrupt_scan", path, "non-finite coordinates")
-    return points
 
 
 def split_of(sequence: str, scheme: str) -> str:
@@ -134,94 +79,13 @@ def split_of(sequence: str, scheme: str) -> str:
     return "test"
 
 
-def dataset_root(raw: str | os.PathLike) -> Path:
-    """The folder holding `sequences/` (RAW itself or RAW/dataset)."""
-    raw = Path(raw)
-    for candidate in (raw, raw / "dataset"):
-        if (candidate / "sequences").is_dir():
-            return candidate
-    raise ConversionError(f"{raw}: no sequences/ folder (expected RAW/sequences/NN or RAW/dataset/sequences/NN)")
-
-
-def discover_sequences(raw: str | os.PathLike) -> list[str]:
-    """Sequence names (folders of sequences/ with a calib.txt and a velodyne/ folder), sorted."""
-    root = dataset_root(raw)
-    return sorted(p.name for p in (root / "sequences").iterdir() if (p / "calib.txt").is_file() and (p / "velodyne").is_dir())
-
-
-@dataclass
-class KittiSequence:
-    """The files of one sequence for one colour camera."""
-
-    name: str
-    root: Path
-    calib: KittiCalib
-    poses: np.ndarray
-    image_dir: str
-    projection: str
-
-    @classmethod
-    def open(cls, raw: str | os.PathLike, name: str, camera: str = "left") -> "KittiSequence":
-        if camera not in CAMERAS:
-            raise ConfigError(f"unknown KITTI camera {camera!r}; choose from {sorted(CAMERAS)}")
-        base = dataset_root(raw)
-        pose_file = base / "poses" / f"{name}.txt"
-        if not pose_file.is_file():
-            raise ConversionError(f"{pose_file}: no ground-truth poses for sequence {name}")
-        image_dir, projection = CAMERAS[camera]
-        return cls(name, base / "sequences" / name, read_calib(base / "sequences" / name / "calib.txt"), read_poses(pose_file), image_dir, projection)
-
-    def scan_path(self, frame: int) -> Path:
-        return self.root / "velodyne" / f"{frame:06d}.bin"
-
-    def image_path(self, frame: int) -> Path:
-        return self.root / self.image_dir / f"{frame:06d}.png"
-
-    def frames(self) -> list[int]:
-        """Frame numbers that have a scan file, sorted."""
-        return sorted(int(p.stem) for p in (self.root / "velodyne").glob("*.bin") if p.stem.isdigit())
-
-
-class FrameCache:
-    """Scans and images of a sequence read once and reused by the overlapping windows of nearby frames
-    (bounded; one per process). A file that cannot be read is remembered with its FrameError."""
-
-    def __init__(self, sequence: KittiSequence, capacity: int = 32):
-        self.sequence = sequence
-        self.capacity = capacity
-        self._items: dict[tuple[str, int], np.ndarray] = {}
-        self.errors: dict[tuple[str, int], FrameError] = {}
-
-    def _get(self, kind: str, frame: int, load) -> np.ndarray | None:
-        key = (kind, frame)
-        if key in self.errors:
-            return None
-        if key not in self._items:
-            try:
-                value = load(frame)
-            except FrameError as exc:
-                self.errors[key] = exc
-                return None
-            if len(self._items) >= self.capacity:
-                self._items.pop(next(iter(self._items)))
-            self._items[key] = value
-        return self._items[key]
-
-    def scan(self, frame: int) -> np.ndarray | None:
-        """The frame's scan, or None when it is missing or corrupt (the FrameError is in `errors`)."""
-        return self._get("scan", frame, lambda f: read_scan(self.sequence.scan_path(f)))
-
-    def image(self, frame: int) -> np.ndarray | None:
-        """The frame's colour image, or None when it is missing or unreadable."""
-        return self._get("image", frame, lambda f: read_colour(self.sequence.image_path(f)))
-
-
 @dataclass(frozen=True)
 class KittiOptions:
     """fuse_scans: scans fused on each side of the image's own (k; the window is i-k..i+k).
-    fov_margin: pixels by which the kept view is wider than the stored image on every side.
+    fov_margin: pixels by which the kept view is wider than the real image area on every side.
     camera: `left` (image_2, P2) or `right` (image_3, P3).
-    cloud_frame: `camera` (rectified cam0 of the frame) or `lidar` (its velodyne frame).
+    cloud_frame: `world` (a seeded random frame re-centred on the cloud, so no GT pose is near the
+      identity), `camera` (rectified cam0 of the frame) or `lidar` (its velodyne frame).
     max_depth_scale: when set, the cloud is scaled so its farthest point is this far (see the module
       docstring; the factor is `source["cloud_scale"]`).
     min_depth: points nearer than this to the camera (metres, along its axis) are dropped.
@@ -231,7 +95,7 @@ class KittiOptions:
     fuse_scans: int = 5
     fov_margin: float = 40.0
     camera: str = "left"
-    cloud_frame: str = "camera"
+    cloud_frame: str = "world"
     max_depth_scale: float | None = None
     min_depth: float = 0.5
     split_scheme: str = "corri2p"
@@ -241,8 +105,8 @@ class KittiOptions:
             raise ConfigError(f"kitti options fuse_scans and fov_margin must be >= 0, got {self.fuse_scans}, {self.fov_margin}")
         if self.camera not in CAMERAS:
             raise ConfigError(f"kitti option camera must be one of {sorted(CAMERAS)}, got {self.camera!r}")
-        if self.cloud_frame not in ("camera", "lidar"):
-            raise ConfigError(f"kitti option cloud_frame must be camera or lidar, got {self.cloud_frame!r}")
+        if self.cloud_frame not in CLOUD_FRAMES:
+            raise ConfigError(f"kitti option cloud_frame must be one of {', '.join(CLOUD_FRAMES)}, got {self.cloud_frame!r}")
         if self.max_depth_scale is not None and not self.max_depth_scale > 0:
             raise ConfigError(f"kitti option max_depth_scale must be positive, got {self.max_depth_scale}")
         if self.split_scheme not in SPLIT_SCHEMES:
@@ -251,16 +115,17 @@ class KittiOptions:
 
 def scan_in_view(cache: FrameCache, frame: int, j: int, K: np.ndarray, cam_from_cam0: np.ndarray, box: tuple, min_depth: float) -> np.ndarray | str:
     """The points of scan j inside the view `box` of frame i's camera, in frame i's rectified cam0
-    coordinates (scan j moves by inv(pose_i) @ pose_j @ Tr), or the reason code why it is unavailable."""
+    coordinates (scan j moves by inv(pose_i) @ pose_j @ Tr), or the reason code why it is unavailable
+    (its scan or its pose)."""
     seq = cache.sequence
-    if j >= len(seq.poses):
-        return "missing_pose"
-    scan = cache.scan(j)
+    scan, pose_j, pose_i = cache.scan(j), cache.pose(j), cache.require("pose", frame)
+    if pose_j is None:
+        return cache.errors[("pose", j)].reason
     if scan is None:
         return cache.errors[("scan", j)].reason
     # float64: float32 matmul rounding varies with memory alignment, which would make voxel
     # assignments (and the output) depend on the process that ran the task
-    cam = geometry.transform(cam_from_cam0 @ geometry.invert(seq.poses[frame]) @ seq.poses[j] @ seq.calib.Tr, scan.astype(np.float64))
+    cam = geometry.transform(cam_from_cam0 @ geometry.invert(pose_i) @ pose_j @ seq.calib.Tr, scan.astype(np.float64))
     return geometry.transform(geometry.invert(cam_from_cam0), cam[in_view(cam, K, box, min_depth)])
 
 
@@ -300,10 +165,10 @@ def colour_points(cache: FrameCache, frame: int, points: np.ndarray, frames: lis
     """Colours (N,3 uint8) of cloud points (frame-i cam0 coordinates) from the full colour images of
     `frames`, frame i first then by distance in time; each point takes the first image in which it is
     visible (z-buffer test). Returns the colours, the mask of coloured points and the images used."""
-    seq = cache.sequence
     colours = np.zeros((len(points), 3), np.uint8)
     done = np.zeros(len(points), bool)
     used = []
+    pose_i = cache.require("pose", frame)
     for j in sorted(frames, key=lambda f: (abs(f - frame), f)):
         if done.all():
             break
@@ -311,7 +176,7 @@ def colour_points(cache: FrameCache, frame: int, points: np.ndarray, frames: lis
         if image is None:
             continue
         h, w = image.shape[:2]
-        cam = geometry.transform(cam_from_cam0 @ geometry.invert(seq.poses[j]) @ seq.poses[frame], points)
+        cam = geometry.transform(cam_from_cam0 @ geometry.invert(cache.require("pose", j)) @ pose_i, points)
         visible = geometry.visible_points(cam, K, w, h, splat_radius=COLOUR_SPLAT_RADIUS) & ~done
         if not visible.any():
             continue
@@ -322,50 +187,67 @@ def colour_points(cache: FrameCache, frame: int, points: np.ndarray, frames: lis
     return colours, done, used
 
 
-def scan_frames(cache: FrameCache, frame: int, scans: list[int], options: KittiOptions, config: PrepareConfig, scale: float) -> list[ContributingFrame]:
-    """The contributing frames of frame i's cloud for the segmentation hook: one per fused scan j whose
-    image and scan read, with its colour image cropped/padded to the stored grid (and K to match), no
-    depth, `T_cloud_cam` of camera j (cam0_i <- cam0_j is inv(pose_i) @ pose_j; translation times the
-    cloud scale), its raw image and scan (absolute paths), and as `sensor_points` scan j's points inside
-    frame i's view in cloud coordinates (what scan j measured, the LiDAR analogue of a frame's depth)."""
-    seq = cache.sequence
-    image = cache.image(frame)
-    if image is None:
-        raise cache.errors[("image", frame)]
+def cloud_frame_of(cache: FrameCache, frame: int, points_cam0: np.ndarray, options: KittiOptions, config: PrepareConfig) -> tuple[CloudFrame, np.ndarray]:
+    """The stored frame of frame i's cloud (points in its cam0 coordinates) under `options.cloud_frame`,
+    and T_cloud_from_cam0 of frame i."""
+    seq, pose_i = cache.sequence, cache.require("pose", frame)
+    if options.cloud_frame == "world":
+        centre = geometry.transform(pose_i, points_cam0).mean(axis=0)
+        _, cam_from_cam0 = seq.calib.camera(seq.projection)
+        key = f"{DATASET}/{seq.name}/{frame}"
+        stored = choose_cloud_frame(True, WORLD, centre, [pose_i @ geometry.invert(cam_from_cam0)], key, config.seed)
+        return stored, stored.T_cloud_from_world @ pose_i
+    cloud_from_cam0 = np.eye(4) if options.cloud_frame == "camera" else geometry.invert(seq.calib.Tr)
+    return CloudFrame(cloud_from_cam0 @ geometry.invert(pose_i), options.cloud_frame, WORLD), cloud_from_cam0
+
+
+def scan_frames(cache: FrameCache, sample: Sample, options: KittiOptions, config: PrepareConfig) -> list[ContributingFrame]:
+    """The contributing frames of a sample's cloud for the segmentation hook: one per fused scan j
+    (`source["fused_scans"]`) whose image and scan read, with its colour image cropped/padded to the
+    stored grid (and K to match), no depth, `T_cloud_cam` of camera j (from the recorded
+    `T_cloud_from_world`: T_cloud_from_world @ pose_j @ inv(cam_from_cam0), translation times the cloud
+    scale), its raw image and scan (absolute paths), as `sensor_points` scan j's points inside frame
+    i's view in cloud coordinates (what scan j measured, the LiDAR analogue of a frame's depth), and
+    `paired` for the sample's own image (unless `config.seg3d_own_frame`)."""
+    seq, frame = cache.sequence, int(sample.frame)
+    scale = float(sample.source.get("cloud_scale", 1.0))
+    image = cache.require("image", frame)
+    pose_i = cache.require("pose", frame)
     K_src, cam_from_cam0 = seq.calib.camera(seq.projection)
+    T_cloud_world = recorded_frame(sample.source)
+    if T_cloud_world is None:  # data prepared before the cloud frame was recorded: camera or lidar
+        legacy = np.eye(4) if sample.source.get("cloud_frame") == "camera" else geometry.invert(seq.calib.Tr)
+        T_cloud_world = legacy @ geometry.invert(pose_i)
     size = (config.width, config.height)
     _, K, crop = geometry.crop_pad(image, K_src, *size)
     box = view_box(image.shape[1], image.shape[0], crop, size, options.fov_margin)
-    cloud_from_cam0 = np.eye(4) if options.cloud_frame == "camera" else geometry.invert(seq.calib.Tr)
     frames = []
-    for j in scans:
+    for j in (int(j) for j in sample.source["fused_scans"]):
         image_j = cache.image(j)
         points = scan_in_view(cache, frame, j, K_src, cam_from_cam0, box, options.min_depth)
         if image_j is None or isinstance(points, str):
             continue
-        T_cloud_cam = cloud_from_cam0 @ geometry.invert(seq.poses[frame]) @ seq.poses[j] @ geometry.invert(cam_from_cam0)
+        T_cloud_cam = T_cloud_world @ cache.require("pose", j) @ geometry.invert(cam_from_cam0)
         T_cloud_cam[:3, 3] *= scale
         files = {"image": os.path.abspath(seq.image_path(j)), "scan": os.path.abspath(seq.scan_path(j))}
-        sensor_points = (geometry.transform(cloud_from_cam0, points) * scale).astype(np.float32)
-        frames.append(ContributingFrame(j, geometry.crop_pad(image_j, K_src, *size)[0], None, K, T_cloud_cam, files, sensor_points))
+        sensor_points = (geometry.transform(T_cloud_world @ pose_i, points) * scale).astype(np.float32)
+        paired = j == frame and not config.seg3d_own_frame
+        frames.append(ContributingFrame(j, geometry.crop_pad(image_j, K_src, *size)[0], None, K, T_cloud_cam, files, sensor_points, paired))
     return frames
 
 
 def build_sample(cache: FrameCache, frame: int, neighbours: list[int], options: KittiOptions, config: PrepareConfig, split: str) -> Sample:
     """The I2P sample of one frame (see the module docstring); raises FrameError when it cannot be built."""
     seq = cache.sequence
-    image = cache.image(frame)
-    if image is None:
-        raise cache.errors[("image", frame)]
-    if frame >= len(seq.poses):
-        raise FrameError("missing_pose", seq.root.parent.parent / "poses" / f"{seq.name}.txt", f"frame {frame}: only {len(seq.poses)} poses")
+    image = cache.require("image", frame)
+    cache.require("pose", frame)
     K_src, cam_from_cam0 = seq.calib.camera(seq.projection)
     size = (config.width, config.height)
     stored_image, K, crop = geometry.crop_pad(image, K_src, *size)
     box = view_box(image.shape[1], image.shape[0], crop, size, options.fov_margin)
     points, fused, missing = fused_scans(cache, frame, neighbours, K_src, cam_from_cam0, box, options.min_depth)
     if frame in missing:
-        raise cache.errors[("scan", frame)]
+        cache.require("scan", frame)
     points, _ = voxel_downsample(points, np.zeros((len(points), 3), np.uint8), config.voxel)
     n_cloud = len(points)
     points, _, _ = cap_points(points, np.zeros((len(points), 3), np.uint8), config.max_points, f"{DATASET}/{seq.name}/{frame}", config.seed)
@@ -373,21 +255,21 @@ def build_sample(cache: FrameCache, frame: int, neighbours: list[int], options: 
         raise FrameError("empty_fragment", seq.scan_path(frame), "no LiDAR point in the camera's view")
     points = points.astype(np.float64)
     colours, coloured, colour_frames = colour_points(cache, frame, points, fused, K_src, cam_from_cam0)
-    cam_from_cloud = cam_from_cam0.copy()
-    if options.cloud_frame == "lidar":
-        points = geometry.transform(geometry.invert(seq.calib.Tr), points)
-        cam_from_cloud = cam_from_cam0 @ seq.calib.Tr
+    stored_frame, cloud_from_cam0 = cloud_frame_of(cache, frame, points, options, config)
+    points = geometry.transform(cloud_from_cam0, points)
+    cam_from_cloud = cam_from_cam0 @ geometry.invert(cloud_from_cam0)
     scale = 1.0
     if options.max_depth_scale is not None:
         scale = float(options.max_depth_scale / np.linalg.norm(points, axis=1).max())
         points = points * scale
         cam_from_cloud[:3, 3] *= scale
     points = points.astype(np.float32)
+    area, footprint = padded_area(crop, *size), config.voxel * scale
     source = {
         "raw_files": {"image": str(seq.image_path(frame)), "scan": str(seq.scan_path(frame)), "calib": str(seq.root / "calib.txt")},
         "camera": options.camera,
         "projection": seq.projection,
-        "cloud_frame": options.cloud_frame,
+        "cloud_frame": stored_frame.source(),
         "fused_scans": fused,
         "missing_scans": {str(j): reason for j, reason in missing.items()},
         "colour_frames": colour_frames,
@@ -396,6 +278,7 @@ def build_sample(cache: FrameCache, frame: int, neighbours: list[int], options: 
         "crop_pad": crop,
         "cloud_scale": scale,
         "fov_margin": options.fov_margin,
+        "visibility": visibility_spec(area, footprint),
     }
     return Sample(
         dataset=DATASET,
@@ -409,7 +292,7 @@ def build_sample(cache: FrameCache, frame: int, neighbours: list[int], options: 
         colors=colours,
         T_cam_from_cloud=cam_from_cloud,
         depth=None,
-        overlap=geometry.overlap_ratio(points, cam_from_cloud, K, *size),
+        overlap=overlap(points, cam_from_cloud, K, *size, area=area, footprint_m=footprint),
         source=source,
     )
 
@@ -420,11 +303,25 @@ class KittiConverter(Converter):
 
     name = DATASET
     download = SOURCE
-    version = "1"
     Options = KittiOptions
+    layout = LAYOUT
+    world = WORLD
 
     def discover_scenes(self) -> list[str]:
-        return discover_sequences(self.raw_root)
+        return discover_sequences(self.raw_root)[0]
+
+    def ignored(self) -> dict[str, str]:
+        return discover_sequences(self.raw_root)[1]
+
+    def hints(self, scene: str) -> list[str]:
+        """The other camera, when this one's image folder is missing or empty and the other's is not."""
+        folder = dataset_root(self.raw_root) / "sequences" / scene
+        mine = CAMERAS[self.options.camera][0]
+        other = next(c for c in CAMERAS if c != self.options.camera)
+        has = {d: (folder / d).is_dir() and any((folder / d).glob("*.png")) for d in (mine, CAMERAS[other][0])}
+        if not has[mine] and has[CAMERAS[other][0]]:
+            return [f"sequence {scene} has no {mine}/ images but has {CAMERAS[other][0]}/: use --camera {other}"]
+        return []
 
     def scene_sequences(self, scene: str) -> list[str]:
         return [CAMERAS[self.options.camera][0]]
@@ -439,7 +336,7 @@ class KittiConverter(Converter):
         if scene not in caches:
             seq = KittiSequence.open(self.raw_root, scene, self.options.camera)
             caches.clear()
-            caches[scene] = FrameCache(seq, capacity=4 * self.options.fuse_scans + 8)
+            caches[scene] = FrameCache(seq, capacity=6 * self.options.fuse_scans + 12)
         return caches[scene]
 
     def frame_refs(self, scene: str, sequence: str) -> list[FrameRef]:
@@ -447,11 +344,9 @@ class KittiConverter(Converter):
         return [FrameRef(scene, sequence, f, {"image": str(seq.image_path(f)), "scan": str(seq.scan_path(f))}) for f in seq.frames()]
 
     def contributing_frames(self, sample: Sample, config: PrepareConfig) -> list[ContributingFrame]:
-        """The frames of the scans fused into a sample's cloud (`source["fused_scans"]`, `scan_frames`),
-        for `prepare --segmenter` and `segment --raw` alike; raises KeyError when `source` lacks them."""
-        scans = [int(j) for j in sample.source["fused_scans"]]
-        scale = float(sample.source.get("cloud_scale", 1.0))
-        return scan_frames(self.frame_cache(sample.scene), int(sample.frame), scans, self.options, config, scale)
+        """The frames of the scans fused into a sample's cloud (`scan_frames`), for `prepare --segmenter`
+        and `segment --raw` alike; raises KeyError when `source` lacks them."""
+        return scan_frames(self.frame_cache(sample.scene), sample, self.options, config)
 
     def make_tasks(self, refs: list[FrameRef], config: PrepareConfig) -> list[PairingTask]:
         """One task per `stride`-th frame: the frames within `fuse_scans` of it, anchored on it."""

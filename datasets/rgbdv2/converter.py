@@ -74,18 +74,22 @@ class RgbdScenesV2(Converter):
     download = SOURCE
     depth_scale = 10000.0
     Options = RgbdV2Options
+    layout = "imgs/scene_XX/NNNNN-{color,depth}.png and pc/XX.pose (optionally pc/XX.ply)"
+    world = "the first frame's camera (RGB-D Scenes v2 poses are relative to frame 0)"
 
     @cached_property
-    def layout(self) -> tuple[Path, Path]:
-        """The `imgs/` and `pc/` folders under the raw root."""
+    def folders(self) -> tuple[Path, Path] | None:
+        """The `imgs/` and `pc/` folders under the raw root, or None when there are none."""
         for folder, subdirs, _ in os.walk(self.raw_root):
             if "imgs" in subdirs and any(SCENE_DIR.match(d.name) for d in (Path(folder) / "imgs").iterdir()):
                 return Path(folder) / "imgs", Path(folder) / "pc"
             subdirs[:] = sorted(d for d in subdirs if not SCENE_DIR.match(d))
-        raise ConversionError(f"{self.raw_root}: no imgs/scene_XX folders found (RGB-D Scenes v2 layout)")
+        return None
 
     def discover_scenes(self) -> list[str]:
-        imgs, _ = self.layout
+        if self.folders is None:
+            return []
+        imgs, _ = self.folders
         return sorted(d.name for d in imgs.iterdir() if d.is_dir() and SCENE_DIR.match(d.name))
 
     def scene_sequences(self, scene: str) -> list[str]:
@@ -95,7 +99,7 @@ class RgbdScenesV2(Converter):
         return split_of_scene(int(SCENE_DIR.match(scene).group(1)))
 
     def pc_file(self, scene: str, suffix: str) -> Path:
-        return self.layout[1] / f"{int(SCENE_DIR.match(scene).group(1)):02d}.{suffix}"
+        return self.folders[1] / f"{int(SCENE_DIR.match(scene).group(1)):02d}.{suffix}"
 
     def _poses(self, scene: str) -> list[list[float]]:
         path = self.pc_file(scene, "pose")
@@ -104,7 +108,7 @@ class RgbdScenesV2(Converter):
         return [parse_numbers(line, path).tolist() for line in path.read_text().splitlines() if line.strip()]
 
     def frame_refs(self, scene: str, sequence: str) -> list[FrameRef]:
-        folder = self.layout[0] / scene
+        folder = self.folders[0] / scene
         poses = self._poses(scene)
         refs = []
         for frame in sorted(int(m.group(1)) for m in map(COLOUR_FILE.match, os.listdir(folder)) if m):

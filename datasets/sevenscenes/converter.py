@@ -47,26 +47,53 @@ class SevenScenes(Converter):
     name = "7scenes"
     download = SOURCE
     depth_scale = 1000.0
+    layout = "<scene>/{TrainSplit.txt, TestSplit.txt} and <scene>/seq-XX/frame-XXXXXX.{color.png|color.jpg, depth.png, pose.txt}"
+    world = "the scene model's frame (7-Scenes' camera-to-world poses)"
+    world_is_camera = False
 
     @cached_property
-    def scene_dirs(self) -> dict[str, Path]:
-        """Scene name -> folder, for every folder holding a split file and seq-XX folders."""
+    def _discovery(self) -> tuple[dict[str, Path], dict[str, str]]:
+        """Scene name -> folder, for every folder holding a split file and seq-XX folders; and the
+        folders with seq-XX folders but no split file (left out), with why."""
         found: dict[str, Path] = {}
+        ignored: dict[str, str] = {}
         for folder, subdirs, files in os.walk(self.raw_root):
             has_seqs = any(SEQ_DIR.match(d) for d in subdirs)
             subdirs[:] = sorted(d for d in subdirs if not SEQ_DIR.match(d))  # never walk into sequences
-            if has_seqs and any(f in files for f in SPLIT_FILES.values()):
-                name = Path(folder).name
-                if name in found:
-                    raise ConversionError(f"two 7-Scenes scenes are named {name!r}: {found[name]} and {folder}")
-                found[name] = Path(folder)
-        return dict(sorted(found.items()))
+            if not has_seqs:
+                continue
+            if not any(f in files for f in SPLIT_FILES.values()):
+                ignored[folder] = f"has seq-XX folders but neither {' nor '.join(SPLIT_FILES.values())}"
+                continue
+            name = Path(os.path.abspath(folder)).name
+            if name in found:
+                raise ConversionError(f"two 7-Scenes scenes are named {name!r}: {found[name]} and {folder}")
+            found[name] = Path(folder)
+        return dict(sorted(found.items())), ignored
+
+    @property
+    def scene_dirs(self) -> dict[str, Path]:
+        """Scene name -> folder (see `_discovery`)."""
+        return self._discovery[0]
 
     def discover_scenes(self) -> list[str]:
         return list(self.scene_dirs)
 
-    def scene_sequences(self, scene: str) -> list[str]:
+    def ignored(self) -> dict[str, str]:
+        out = dict(self._discovery[1])
+        for scene, folder in self.scene_dirs.items():
+            listed = self._splits[scene]
+            for sequence in self._sequence_dirs(scene):
+                if sequence not in listed:
+                    out[str(folder / sequence)] = f"listed in none of {', '.join(SPLIT_FILES.values())}"
+        return out
+
+    def _sequence_dirs(self, scene: str) -> list[str]:
         return sorted(d.name for d in self.scene_dirs[scene].iterdir() if d.is_dir() and SEQ_DIR.match(d.name))
+
+    def scene_sequences(self, scene: str) -> list[str]:
+        """The scene's seq-XX folders that a split file lists (the others are reported by `ignored`)."""
+        return [seq for seq in self._sequence_dirs(scene) if seq in self._splits[scene]]
 
     @cached_property
     def _splits(self) -> dict[str, dict[str, str]]:

@@ -104,5 +104,10 @@ def run_prepare(dataset: str, values: dict[str, Any]) -> None:
         typer.echo(tabulate(rows, headers=["scene", "train", "val", "test", *(f"skip:{r}" for r in reasons)]))
     if summary.reused:
         typer.echo(f"already prepared (use --overwrite to redo): {', '.join(summary.reused)}")
+    for where, why in summary.ignored.items():
+        typer.secho(f"left out {where}: {why}", fg="yellow")
+    if summary.mixed_parameters:
+        typer.secho(f"scene(s) {', '.join(summary.mixed_parameters)} keep the parameters they were prepared with, not these "
+                    "(each scene's are in the manifest; rerun them with --overwrite --scenes to make the dataset uniform)", fg="yellow")
     total = summary.skipped_total()
     typer.echo(f"{summary.n_samples} samples written to {summary.dataset_dir}; frames skipped: {sum(total.values())}" + (f" {dict(total)}" if total else ""))

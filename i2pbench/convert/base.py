@@ -32,14 +32,19 @@ class NoOptions:
 
 class Converter:
     """Base class of dataset converters. Subclasses set `name`, `depth_scale` (stored depth units per
-    metre, the native one so storing is lossless) and optionally `Options` (a frozen dataclass of
-    dataset-specific options, strict keys), and implement the five listing/loading methods."""
+    metre, the native one so storing is lossless), `layout` (the raw layout, for errors), `world` and
+    `world_is_camera` (their pose frame, see `i2pbench.convert.cloudframe`) and optionally `Options` (a
+    frozen dataclass of dataset-specific options, strict keys), and implement the five listing/loading
+    methods."""
 
     name: ClassVar[str]
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"
     depth_scale: ClassVar[float] = 1000.0
     Options: ClassVar[type] = NoOptions
     download: ClassVar[Any] = None  # where its raw files come from (`i2pbench.download.spec`), for `i2pbench download`
+    layout: ClassVar[str] = ""  # the expected raw layout, for "no scenes found"
+    world: ClassVar[str] = "the dataset's pose frame"  # what its camera-to-world poses map into
+    world_is_camera: ClassVar[bool] = True  # that frame is one of its cameras: clouds get a random frame (`cloudframe`)
 
     def __init__(self, raw_root: str | Path, options: dict[str, Any] | None = None):
         self.raw_root = Path(raw_root)
@@ -83,6 +88,16 @@ class Converter:
         """Build a task's samples itself: (samples, FrameSkips), or None (the default) to let the
         pipeline's generic RGB-D pairing do it (load frames, `build_cloud`, pair images)."""
         return None
+
+    def ignored(self) -> dict[str, str]:
+        """Folders under the raw root that look like scenes or sequences of the dataset but are left out,
+        each with why (`prepare` reports them; call after `discover_scenes`)."""
+        return {}
+
+    def hints(self, scene: str) -> list[str]:
+        """What may explain a scene that gave no sample (e.g. another option to try), for the error
+        `prepare` ends with when it wrote nothing."""
+        return []
 
     def parameters(self) -> dict[str, Any]:
         """Dataset-specific options, as stored with the samples."""

@@ -37,6 +37,9 @@ class PrepareConfig:
     seed: seed of the point cap subsample.
     strict: stop at the first bad frame and write nothing for its scene.
     segmenter: name of a segmenter that fills seg2d/seg3d/edges (see `i2pbench.convert.hooks`), or none.
+    seg3d_own_frame: let an image's own 2D labels vote into the 3D segments of the cloud it is paired
+      with (the old behaviour: 2D and 3D boundaries then coincide under the GT pose). Off by default: 3D
+      segments come from the fragment's other frames, as with FastSAM on the query and SAM3D on the map.
     image_encoding: how the image is stored (see `i2pbench.format.MEDIA_ENCODINGS`; `source` keeps the raw
       file's bytes where the converter says they are exactly the stored array).
     depth_encoding: how the depth and seg2d maps are stored (as `image_encoding`).
@@ -54,6 +57,7 @@ class PrepareConfig:
     seed: int = 0
     strict: bool = False
     segmenter: str | None = None
+    seg3d_own_frame: bool = False
     image_encoding: str = MediaEncoding.image
     depth_encoding: str = MediaEncoding.depth
 
@@ -88,4 +92,6 @@ class PrepareConfig:
         values.pop("strict")
         if values["pairing"] == "single":
             values.pop("fragment_frames")
+        if values["segmenter"] is None:
+            values.pop("seg3d_own_frame")
         return values

@@ -9,10 +9,11 @@ callable returning an `Annotator`), called once per worker process, so a model i
 The pipeline calls `annotate(sample, contributing_frames)` in the worker process once per sample, after
 the sample is complete (image, depth, K, cloud, GT pose, overlap) and before it is written. The
 annotator returns the sample with `seg2d` (HxW uint16, 0 = none), `seg3d` (N int32, -1 = none) and
-`edges` (structured `EDGE_DTYPE`) set; it may read but must not change anything else. The
-contributing frames are every frame whose depth was fused into the cloud (the window of a fragment,
-the image itself under `single`), each with its image and depth on the stored grid and the pose that
-maps its camera into the cloud's coordinates, which is what SAM3D-style multi-frame label fusion needs.
+`edges` (structured `EDGE_DTYPE`) set, and may add `source["segments"]` (how they were made); it must
+not change anything else. The contributing frames are every frame whose depth was fused into the cloud
+(the window of a fragment, the image itself under `single`), each with its image and depth on the
+stored grid and the pose that maps its camera into the cloud's coordinates, which is what SAM3D-style
+multi-frame label fusion needs; frames that are themselves image samples of the cloud are `paired`.
 A converter that builds its samples itself (`run_task`) supplies them with a method
 `contributing_frames(sample, config) -> list[ContributingFrame]` (KITTI: one frame per fused scan, with
 no depth and the scan's points as `sensor_points`); `i2pbench segment --raw` calls the same method, so
@@ -36,7 +37,9 @@ class ContributingFrame:
     into the cloud frame (X_cloud = T_cloud_cam X_cam); `files` are its raw files by role (absolute
     paths; the `masks` and `oracle` segmenters find their label files from them); `sensor_points`
     (M,3 float32, cloud coordinates) are the points the frame's own range sensor measured when it has
-    no depth image (a LiDAR scan), or None."""
+    no depth image (a LiDAR scan), or None; `paired` marks a frame that is itself an image sample paired
+    with this cloud, whose 2D labels therefore do not vote into the cloud's 3D segments (unless the data
+    is prepared with `seg3d_own_frame`; see `i2pbench.segment.annotate.voting_frames`)."""
 
     frame: int
     image: np.ndarray
@@ -45,6 +48,7 @@ class ContributingFrame:
     T_cloud_cam: np.ndarray
     files: dict = field(default_factory=dict)
     sensor_points: np.ndarray | None = None
+    paired: bool = False
 
 
 Annotator = Callable[[Sample, Sequence[ContributingFrame]], Sample]

@@ -56,14 +56,23 @@ def orthonormalise(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def checked_pose(T: np.ndarray, path: str | None, where: str = "") -> np.ndarray:
+    """A camera-to-world pose re-orthonormalised, after checking that it is finite (else FrameError
+    `nonfinite_pose`) and within POSE_TOLERANCE of a rigid transform (else `bad_pose`); `where` says
+    which pose of the file (e.g. `line 12`)."""
+    T = np.asarray(T, np.float64)
+    prefix = f"{where}: " if where else ""
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise FrameError("nonfinite_pose", path, f"{prefix}pose has non-finite values")
+    if not is_rigid(T, tol=POSE_TOLERANCE):
+        raise FrameError("bad_pose", path, f"{prefix}pose is not a rigid transform (rotation not orthonormal within {POSE_TOLERANCE}, or last row not 0 0 0 1)")
+    return orthonormalise(T)
+
+
 def check_frame(frame: RGBDFrame, path: str | None) -> None:
     """Generic checks of a decoded frame: a finite pose within POSE_TOLERANCE of a rigid transform,
     depth on the colour grid."""
-    T = np.asarray(frame.T_world_cam, np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise FrameError("nonfinite_pose", frame.files.get("pose", path), "pose has non-finite values")
-    if not is_rigid(T, tol=POSE_TOLERANCE):
-        raise FrameError("bad_pose", frame.files.get("pose", path), "pose is not a rigid transform")
+    checked_pose(frame.T_world_cam, frame.files.get("pose", path))
     if frame.image.ndim != 3 or frame.image.shape[2] != 3:
         raise FrameError("unreadable_image", frame.files.get("image", path), f"colour image has shape {frame.image.shape}")
     if frame.depth_m is not None and frame.depth_m.shape != frame.image.shape[:2]:

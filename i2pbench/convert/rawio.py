@@ -15,18 +15,33 @@ from .records import FrameError
 JPEG_END = b"\xff\xd9"
 
 
-def read_bytes(path: str | Path) -> bytes:
-    """A file's bytes; a missing file raises FrameError(`missing_file`)."""
+def read_bytes(path: str | Path, missing: str = "missing_file") -> bytes:
+    """A file's bytes. FrameError: `missing` (the reason) when it does not exist, `unreadable_file` when
+    it is a directory, a symbolic-link loop or otherwise cannot be read."""
     try:
         return Path(path).read_bytes()
     except FileNotFoundError:
-        raise FrameError("missing_file", path, "file does not exist") from None
+        raise FrameError(missing, path, "file does not exist") from None
+    except IsADirectoryError:
+        raise FrameError("unreadable_file", path, "is a directory, not a file") from None
+    except OSError as exc:
+        raise FrameError("unreadable_file", path, exc.strerror or str(exc)) from None
+
+
+def read_text(path: str | Path, missing: str = "missing_file") -> str:
+    """A text file's content (UTF-8); FrameError as `read_bytes`, and `unreadable_file` when not text."""
+    try:
+        return read_bytes(path, missing).decode()
+    except UnicodeDecodeError as exc:
+        raise FrameError("unreadable_file", path, f"not a text file ({exc})") from None
 
 
 def read_colour(path: str | Path) -> np.ndarray:
     """RGB uint8 from a PNG or JPEG file. OpenCV fills a truncated JPEG with grey instead of failing, so
     a JPEG must end with its end-of-image marker."""
     data = read_bytes(path)
+    if not data:
+        raise FrameError("unreadable_image", path, "file is empty (0 bytes)")
     if str(path).lower().endswith((".jpg", ".jpeg")) and not data.rstrip(b"\x00").endswith(JPEG_END):
         raise FrameError("unreadable_image", path, "JPEG is truncated (no end-of-image marker)")
     try:
@@ -38,6 +53,8 @@ def read_colour(path: str | Path) -> np.ndarray:
 def read_depth(path: str | Path) -> np.ndarray:
     """The raw uint16 values of a single-channel depth PNG."""
     data = read_bytes(path)
+    if not data:
+        raise FrameError("unreadable_image", path, "file is empty (0 bytes)")
     try:
         return imageio.decode_gray16(data)
     except imageio.ImageDecodeError as exc:
@@ -54,11 +71,7 @@ def parse_numbers(text: str, path: str | Path) -> np.ndarray:
 
 def read_matrix(path: str | Path, shape: tuple[int, int] = (4, 4)) -> np.ndarray:
     """A matrix stored as whitespace-separated numbers (e.g. a 7-Scenes or ScanNet pose file)."""
-    try:
-        text = Path(path).read_text()
-    except FileNotFoundError:
-        raise FrameError("missing_pose", path, "pose file does not exist") from None
-    values = parse_numbers(text, path)
+    values = parse_numbers(read_text(path, missing="missing_pose"), path)
     if values.size != shape[0] * shape[1]:
         raise FrameError("bad_pose", path, f"{values.size} numbers, expected {shape[0]}x{shape[1]}")
     return values.reshape(shape)

@@ -9,8 +9,8 @@ from typing import Any
 
 # Skip reasons that mean bad input (`--strict` stops on them); other reasons are filters.
 BAD_INPUT = frozenset(
-    {"missing_file", "missing_pose", "nonfinite_pose", "bad_pose", "unreadable_image", "depth_size", "no_depth", "empty_fragment",
-     "truncated_file", "corrupt_scan"}
+    {"missing_file", "unreadable_file", "missing_pose", "nonfinite_pose", "bad_pose", "unreadable_image", "image_size", "depth_size",
+     "no_depth", "empty_fragment", "truncated_file", "corrupt_scan"}
 )
 
 

@@ -84,7 +84,7 @@ def own_view(sample: Sample, raw_root: str | Path | None = None) -> Contributing
     """The sample's own image (and depth) as the single contributing frame of its cloud."""
     return ContributingFrame(
         int(sample.frame), sample.image, sample.depth_m, np.asarray(sample.intrinsics, float),
-        invert(np.asarray(sample.T_cam_from_cloud, float)), source_files(sample, raw_root),
+        invert(np.asarray(sample.T_cam_from_cloud, float)), source_files(sample, raw_root), paired=True,
     )
 
 
@@ -108,15 +108,15 @@ class Annotator:
         return self._labels.get_or(key, lambda: self.segmenter.segment(frame.image, frame_files(frame)))
 
     def image_labels(self, sample: Sample, frames: Sequence[FrameLike]) -> np.ndarray:
-        """seg2d of the sample's image: its frame's cached labels when that frame is among the
-        contributing ones with the same image, else the image segmented on its own."""
+        """seg2d of the sample's image, computed on the image alone: its frame's cached labels when that
+        frame is among the contributing ones with the same image, else the image segmented on its own."""
         own = next((f for f in frames if int(f.frame) == int(sample.frame)), None)
         if own is not None and own.image.shape == sample.image.shape and np.array_equal(own.image, sample.image):
             return self.frame_labels(sample, own)
         return self.segmenter.segment(sample.image, source_files(sample))
 
     def cloud_segments(self, sample: Sample, frames: Sequence[FrameLike]) -> np.ndarray:
-        """seg3d of the sample's cloud, fused from (at most `fusion.max_frames` of) the contributing frames."""
+        """seg3d of the sample's cloud, fused from (at most `fusion.max_frames` of) the given frames."""
         chosen = [frames[k] for k in select_frames(len(frames), self.fusion.max_frames)]
         points = np.ascontiguousarray(sample.points)
         key = (
@@ -137,15 +137,40 @@ class Annotator:
         return self._clouds.get_or(key, fuse)
 
     def __call__(self, sample: Sample, frames: Sequence[FrameLike]) -> Sample:
-        """Set `sample.seg2d`, `seg3d` and `edges` in place (nothing else changes) and return the sample.
-        With no contributing frames (a converter that builds clouds itself and offers no
-        `contributing_frames`), the sample's own image (and depth, if any) is the only frame fused."""
+        """Set `sample.seg2d`, `seg3d`, `edges` and `source["segments"]` in place (nothing else changes)
+        and return the sample. seg3d is fused from `voting_frames`; with no contributing frames (a
+        converter that builds clouds itself and offers no `contributing_frames`), the sample's own image
+        (and depth, if any) is the only frame."""
         frames = list(frames) or [own_view(sample)]
+        voters, rule = voting_frames(sample, frames)
         seg2d = self.image_labels(sample, frames)
-        seg3d = self.cloud_segments(sample, frames)
+        seg3d = self.cloud_segments(sample, voters)
         edges = compute_edges(seg2d, sample.points, seg3d, sample.T_cam_from_cloud, sample.intrinsics, sample.depth_m, self.edges)
         sample.seg2d, sample.seg3d, sample.edges = seg2d, seg3d, edges
+        sample.source["segments"] = {"seg3d_frames": [int(f.frame) for f in voters], "seg3d_voting": rule}
         return sample
+
+
+def voting_frames(sample: Sample, frames: Sequence[FrameLike]) -> tuple[list[FrameLike], str]:
+    """The contributing frames whose 2D labels vote into a sample's 3D segments, and the rule used:
+
+    - `unpaired`: the frames that are no image sample of the cloud (`paired` False), shared by all its
+      images, so the cloud (and its seg3d) is stored once;
+    - `all`: data prepared with `seg3d_own_frame` marks no frame paired: every frame votes, the image's
+      own included (the old behaviour);
+    - `other-half`: when every frame is an image of the cloud (stride 1), the frames at the other parity
+      of position than the sample's own frame, so no image's labels vote into its own seg3d and a
+      fragment's cloud is stored twice (once per half);
+    - `own-only`: a cloud made from one frame (`single` pairing) has no other frame; its own votes (the
+      honest fallback, recorded so that it can be told apart).
+    """
+    unpaired = [f for f in frames if not getattr(f, "paired", False)]
+    if unpaired:
+        return unpaired, "all" if any(int(f.frame) == int(sample.frame) for f in unpaired) else "unpaired"
+    own = next((k for k, f in enumerate(frames) if int(f.frame) == int(sample.frame)), None)
+    if len(frames) > 1 and own is not None:
+        return [f for k, f in enumerate(frames) if k % 2 != own % 2], "other-half"
+    return list(frames), "own-only"
 
 
 def annotator_factory(segmenter: str | None, options: Mapping[str, Any] | None = None) -> Callable[[], Annotator] | None:

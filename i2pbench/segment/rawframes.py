@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..convert.base import CONVERTERS
+from ..convert.cloudframe import recorded_frame
 from ..convert.config import PrepareConfig
 from ..convert.hooks import ContributingFrame
 from ..convert.loading import load_frame
@@ -27,9 +28,9 @@ from ..sample import Sample
 class RawFrames:
     """Loads the contributing frames of samples of one dataset from its raw root."""
 
-    def __init__(self, dataset: str, raw_root: str | Path, parameters: dict[str, Any], capacity: int = 64):
+    def __init__(self, dataset: str, raw_root: str | Path, parameters: dict[str, Any], own_frame: bool = False, capacity: int = 64):
         known = {f.name for f in fields(PrepareConfig)}
-        self.config = PrepareConfig(**{k: v for k, v in parameters.items() if k in known})
+        self.config = PrepareConfig(**{**{k: v for k, v in parameters.items() if k in known}, "seg3d_own_frame": own_frame})
         self.converter = CONVERTERS.get(dataset)(raw_root, parameters.get("options") or {})
         self._refs: dict[tuple[str, str], dict] = {}
         self._loaded: OrderedDict = OrderedDict()
@@ -53,8 +54,10 @@ class RawFrames:
         return self._loaded[key]
 
     def contributing(self, sample: Sample) -> list[ContributingFrame]:
-        """The sample's contributing frames, posed in its cloud's frame; raises KeyError/FrameError/
-        ConversionError naming what is missing."""
+        """The sample's contributing frames, posed in its cloud's frame (`source["cloud_frame"]`, or the
+        anchor camera for data prepared before it was recorded) and marked `paired` as `prepare` marks
+        them (`source["cloud"]["image_frames"]`; the sample's own frame when not recorded); raises
+        KeyError/FrameError/ConversionError naming what is missing."""
         custom = getattr(self.converter, "contributing_frames", None)
         if custom is not None:
             return custom(sample, self.config)
@@ -62,10 +65,13 @@ class RawFrames:
         fused, anchor = cloud.get("fused_frames"), sample.source.get("anchor_frame")
         if not fused or anchor is None:
             raise KeyError("source records no cloud.fused_frames / anchor_frame (a converter that builds clouds itself)")
-        T_cloud_world = invert(self._load(sample.scene, sample.sequence, int(anchor)).frame.T_world_cam)
+        T_cloud_world = recorded_frame(sample.source)
+        if T_cloud_world is None:
+            T_cloud_world = invert(self._load(sample.scene, sample.sequence, int(anchor)).frame.T_world_cam)
+        paired = set() if self.config.seg3d_own_frame else {int(f) for f in cloud.get("image_frames", [sample.frame])}
         out = []
         for number in fused:
             loaded = self._load(sample.scene, sample.sequence, int(number))
             f = loaded.frame
-            out.append(ContributingFrame(int(number), f.image, f.depth_m, f.K, T_cloud_world @ f.T_world_cam, loaded.files))
+            out.append(ContributingFrame(int(number), f.image, f.depth_m, f.K, T_cloud_world @ f.T_world_cam, loaded.files, paired=int(number) in paired))
         return out

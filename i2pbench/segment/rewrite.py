@@ -7,6 +7,10 @@ and cloud tables nothing refers to any more are removed. Then the scene's SHA-25
 are updated (atomically) and its entry records the segmentation used. An interruption leaves every part
 either old or new, never partial; hashes left stale by an interruption are reported by `validate` and
 repaired by a rerun.
+
+Scenes are the tasks of an executor (`--executor local|process|ray --workers N`): a worker rewrites its
+scene's parts, the calling process alone updates the manifests, in scene order, so the files written do
+not depend on the executor.
 """
 
 from __future__ import annotations
@@ -15,16 +19,18 @@ import os
 import time
 from collections import Counter
 from collections.abc import Callable
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..convert.records import FrameError
 from ..errors import ConversionError, NotFoundError
+from ..executor import ExecutorConfig, map_tasks
 from ..format import PNG_MEDIA
 from ..reader import CloudIndex, PartReader, find_parts
 from ..sample import Sample
-from ..store import MANIFEST, read_manifest, record_rewrite, rewrite_scene
+from ..store import MANIFEST, read_manifest, record_rewrite, rewrite_scene, scene_parameters
 from .annotate import Annotator, make_annotator, own_view
 from .rawframes import RawFrames
 
@@ -40,6 +46,13 @@ class SegmentReport:
     parts: list[str] = field(default_factory=list)
     seconds: float = 0.0
 
+    def add(self, other: SegmentReport) -> None:
+        """Count another scene's samples, sources and parts in."""
+        self.samples += other.samples
+        self.from_raw += other.from_raw
+        self.own_view.update(other.own_view)
+        self.parts.extend(other.parts)
+
     def summary(self) -> str:
         lines = [
             f"segmented {self.samples} samples in {len(self.parts)} parts with {self.segmenter} "
@@ -52,15 +65,17 @@ class SegmentReport:
         return "\n".join(lines)
 
 
-def _raw_frames(dataset_dir: Path, raw_root: Path | None):
-    """A RawFrames loader for the dataset, or None (the reason is returned second)."""
+def _raw_frames(dataset_dir: Path, scene: str, raw_root: Path | None, own_frame: bool):
+    """A RawFrames loader for a scene (with the parameters it was prepared with), or None (the reason
+    is returned second)."""
     if raw_root is None:
         return None, "no --raw given"
     manifest = read_manifest(dataset_dir)
-    if manifest is None or "parameters" not in manifest:
+    parameters = scene_parameters(manifest or {}, scene)
+    if not parameters:
         return None, f"{dataset_dir / MANIFEST} has no parameters to reload raw frames with"
     try:
-        return RawFrames(dataset_dir.name, raw_root, manifest["parameters"]), ""
+        return RawFrames(dataset_dir.name, raw_root, parameters, own_frame), ""
     except (ConversionError, ValueError, TypeError) as exc:
         return None, f"cannot open {raw_root} as {dataset_dir.name}: {exc}"
 
@@ -91,6 +106,48 @@ def rewrite_parts(parts: list[Path], annotate: Callable[[Sample], Sample], extra
     return rewrite_scene(parts[0].parent, parts, produce)
 
 
+@dataclass(frozen=True)
+class SceneJob:
+    """One scene to segment in place (a task of `segment_dataset`'s executor)."""
+
+    parts: tuple[Path, ...]
+    raw_root: Path | None
+    record: dict[str, Any]
+
+
+@dataclass
+class SceneResult:
+    """What segmenting one scene did: its files afterwards and the counts of its samples."""
+
+    scene_dir: Path
+    files: list[Path]
+    report: SegmentReport
+
+
+_ANNOTATOR: Annotator | None = None
+
+
+def _init_annotator(segmenter: str, options: dict[str, Any] | None) -> None:
+    """Make this process's annotator (once per worker)."""
+    global _ANNOTATOR
+    _ANNOTATOR = make_annotator(segmenter, options)
+
+
+def segment_scene(job: SceneJob) -> SceneResult:
+    """Segment one scene's parts in place with this process's annotator; the manifest is left to the caller."""
+    scene_dir = job.parts[0].parent
+    report = SegmentReport(job.record["segmenter"])
+    raw_frames, reason = _raw_frames(scene_dir.parent, scene_dir.name, job.raw_root, job.record["seg3d_own_frame"])
+
+    def annotate(sample: Sample) -> Sample:
+        report.samples += 1
+        return _ANNOTATOR(sample, _frames_of(sample, raw_frames, reason, report, job.raw_root))
+
+    files = rewrite_parts(list(job.parts), annotate, {"segmentation": job.record})
+    report.parts = [str(p) for p in job.parts]
+    return SceneResult(scene_dir, files, report)
+
+
 def segment_dataset(
     root: str | os.PathLike,
     segmenter: str,
@@ -98,34 +155,29 @@ def segment_dataset(
     datasets=None,
     raw_root: str | os.PathLike | None = None,
     progress: Callable[[str], None] | None = None,
-    annotator: Annotator | None = None,
+    own_frame: bool = False,
+    executor: ExecutorConfig = ExecutorConfig(),
 ) -> SegmentReport:
-    """Fill seg2d/seg3d/edges of every sample under `root` (see the module docstring)."""
+    """Fill seg2d/seg3d/edges of every sample under `root` (see the module docstring). Scenes are the
+    tasks of `executor` (each rewrites its own parts; this process updates the manifests, scene by scene
+    in order), so the result does not depend on it. `own_frame` lets each image's own labels vote into
+    its cloud's 3D segments (see `annotate.voting_frames`)."""
     started = time.perf_counter()
-    annotator = annotator or make_annotator(segmenter, options)
-    record = {"segmenter": segmenter, "options": options or {}}
+    make_annotator(segmenter, options)  # bad names and options fail here, before any work
+    record = {"segmenter": segmenter, "options": options or {}, "seg3d_own_frame": own_frame}
     report = SegmentReport(segmenter)
     parts = find_parts(root, datasets)
     if not parts:
         raise NotFoundError(f"{root}: no parts found")
-    raw = None if raw_root is None else Path(raw_root)
-    loaders: dict[Path, tuple] = {}
-    for scene_dir in sorted({p.parent for p in parts}):
-        dataset_dir, scene = scene_dir.parent, scene_dir.name
-        if dataset_dir not in loaders:
-            loaders[dataset_dir] = _raw_frames(dataset_dir, raw)
-        raw_frames, reason = loaders[dataset_dir]
-        counted = report.samples
-
-        def annotate(sample: Sample) -> Sample:
-            report.samples += 1
-            return annotator(sample, _frames_of(sample, raw_frames, reason, report, raw))
-
-        scene_parts = [p for p in parts if p.parent == scene_dir]
-        files = rewrite_parts(scene_parts, annotate, {"segmentation": record})
-        recorded = record_rewrite(dataset_dir, scene, files, {"segmentation": record})
-        report.parts.extend(str(p) for p in scene_parts)
-        if progress is not None:
-            progress(f"{scene_dir}: {report.samples - counted} samples in {len(scene_parts)} parts" + ("" if recorded else " (no manifest entry: hashes not recorded)"))
+    raw = None if raw_root is None else Path(raw_root).resolve()
+    jobs = [SceneJob(tuple(p for p in parts if p.parent == d), raw, record) for d in sorted({p.parent for p in parts})]
+    outcomes = map_tasks(segment_scene, jobs, executor, setup=_init_annotator, setup_args=(segmenter, options), ordered=True)
+    with closing(outcomes):
+        for outcome in outcomes:
+            result = outcome.result()
+            recorded = record_rewrite(result.scene_dir.parent, result.scene_dir.name, result.files, {"segmentation": record})
+            report.add(result.report)
+            if progress is not None:
+                progress(f"{result.scene_dir}: {result.report.samples} samples in {len(result.report.parts)} parts" + ("" if recorded else " (no manifest entry: hashes not recorded)"))
     report.seconds = time.perf_counter() - started
     return report
