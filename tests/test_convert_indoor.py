@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 import indoor_fixtures as fx
+from gt_checks import assert_gt_right
 from i2pbench.config import ConfigError
 from i2pbench.convert import CONVERTERS, ConversionError, Converter, FrameRef, PrepareConfig
 from i2pbench.errors import PluginError
@@ -21,7 +22,7 @@ from i2pbench.convert.pipeline import prepare
 from i2pbench.convert.tasks import TaskRunner
 from i2pbench.convert.registration import register_depth, register_depth_by_points
 from i2pbench.frames import RGBDFrame
-from i2pbench.geometry import backproject, invert, perturb_pose, pixel_index, project, transform, visible_points
+from i2pbench.geometry import backproject, invert, pixel_index, project, transform
 from i2pbench.reader import read_samples
 from i2pbench.sample import edges_array
 from i2pbench.store import read_manifest
@@ -39,29 +40,6 @@ def assert_valid(root: Path) -> None:
         pytest.skip("i2pbench.validate.validate_data is not available")
     report = validate_data(root)
     assert report.ok, report.errors[:5]
-
-
-def gt_agreement(sample, T=None) -> tuple[float, float]:
-    """Median colour difference (0-255, mean over channels) and median |depth| difference (m) between
-    the visible cloud points projected by T (default: the GT) and the pixels they land on."""
-    T = sample.T_cam_from_cloud if T is None else T
-    cam = transform(T, sample.points.astype(np.float64))
-    depth_m = sample.depth_m
-    vis = visible_points(cam, sample.intrinsics, sample.width, sample.height, depth_m)
-    uv, z = project(cam[vis], sample.intrinsics)
-    col, row, _ = pixel_index(uv, sample.width, sample.height)
-    colour_err = np.abs(sample.image[row, col].astype(int) - sample.colors[vis].astype(int)).mean(axis=1)
-    d = depth_m[row, col]
-    return float(np.median(colour_err)), float(np.median(np.abs(d[d > 0] - z[d > 0])))
-
-
-def assert_gt_right(sample, colour_tol: float = 12.0, depth_tol: float = 0.02) -> None:
-    colour, depth = gt_agreement(sample)
-    assert colour < colour_tol and depth < depth_tol, (sample.sample_id, colour, depth)
-    # The check can fail: 3 degrees and 5 cm off, colours and depths disagree.
-    wrong = perturb_pose(sample.T_cam_from_cloud, 3.0, 0.05, np.random.default_rng(0))
-    colour_w, depth_w = gt_agreement(sample, wrong)
-    assert colour_w > 2 * colour and depth_w > 2 * depth, (sample.sample_id, colour_w, depth_w)
 
 
 @pytest.fixture(scope="module")

@@ -25,6 +25,7 @@ from i2pbench.datasets.kitti import raw as kraw
 from i2pbench.datasets.scannet import sens
 from i2pbench.reader import SampleReader
 from i2pbench.store import read_manifest
+from gt_checks import check_projection
 
 PALETTE = np.array([[230, 40, 40], [40, 200, 60], [50, 70, 230], [235, 220, 40], [220, 60, 220], [40, 210, 220], [245, 245, 245], [90, 60, 30]], np.uint8)
 ROOM_CELL, STREET_CELL = 0.5, 2.0  # texture cell sizes in metres
@@ -71,28 +72,6 @@ def room_pose(k: int) -> np.ndarray:
     look = Rotation.from_euler("x", -90, degrees=True)  # camera z forward -> world y, camera y down -> world -z
     turn = Rotation.from_euler("z", 6 * k, degrees=True) * Rotation.from_euler("x", -10, degrees=True)
     return geometry.make_pose((turn * look).as_matrix(), [0.1 * k, 0.05 * k, 1.4])
-
-
-def check_projection(sample, max_colour_diff: int = 40, min_share: float = 0.9) -> float:
-    """Share of coloured cloud points that project by the GT pose onto a pixel of (nearly) their colour;
-    asserts it is at least `min_share` and that a 3-degree pose error at least doubles the mean colour error."""
-
-    def compare(T):
-        cam = geometry.transform(T, sample.points.astype(np.float64))
-        uv, z = geometry.project(cam, sample.intrinsics)
-        col, row, inside = geometry.pixel_index(uv, sample.width, sample.height)
-        pixel = np.zeros((len(uv), 3), int)
-        pixel[inside] = sample.image[row[inside], col[inside]]
-        keep = inside & (sample.colors.astype(int).sum(1) > 0) & (pixel.sum(1) > 0)  # 0 = uncoloured / padding
-        diff = np.abs(pixel[keep] - sample.colors[keep].astype(int)).max(1)
-        return float(np.mean(diff <= max_colour_diff)), float(diff.mean()), int(keep.sum())
-
-    good, error, n = compare(sample.T_cam_from_cloud)
-    assert n > 500, f"{sample.sample_id}: only {n} points to check"
-    assert good >= min_share, f"{sample.sample_id}: {good:.3f} of points match their pixel colour"
-    wrong = geometry.make_pose(Rotation.from_euler("y", 3, degrees=True).as_matrix(), [0, 0, 0]) @ sample.T_cam_from_cloud
-    assert compare(wrong)[1] > 2 * error
-    return good
 
 
 def validate_ok(root: Path) -> None:
