@@ -335,13 +335,13 @@ def test_left_out_folders_are_reported(raw7, tmp_path):
     (raw / "room" / "seq-04").mkdir()  # listed, but empty
     summary = prepare(CONVERTERS.get("7scenes")(raw), tmp_path / "out", FAST, progress=False)
     assert summary.ignored == {
-        str(raw / "nosplit"): "has seq-XX folders but neither TrainSplit.txt nor TestSplit.txt",
+        str(raw / "nosplit"): "has seq-XX folders of frames but neither TrainSplit.txt nor TestSplit.txt",
         str(raw / "room" / "seq-03"): "listed in none of TrainSplit.txt, TestSplit.txt",
         "room/seq-04": "the sequence has no frames",
     }
     assert summary.n_samples == 8
     result = CliRunner().invoke(app, ["prepare", "7scenes", "--raw", str(raw), "--out", str(tmp_path / "cli"), "--quiet", "--fragment-frames", "4"])
-    assert result.exit_code == 0 and f"left out {raw / 'nosplit'}: has seq-XX folders" in result.output and "left out room/seq-04" in result.output
+    assert result.exit_code == 0 and f"left out {raw / 'nosplit'}: has seq-XX folders of frames" in result.output and "left out room/seq-04" in result.output
 
 
 def test_overwrite_some_scenes_records_each_scenes_parameters(raw7, tmp_path):

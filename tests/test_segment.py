@@ -374,3 +374,50 @@ def test_prepare_hook_and_segment_command_agree_on_synth_kitti(tmp_path):
     assert np.mean(multi) >= np.mean(single) and np.mean(multi_both) >= np.mean(single_both), (np.mean(multi), np.mean(single), np.mean(multi_both), np.mean(single_both))
     (multi_cover, single_cover) = np.mean(coverage, axis=0)
     assert multi_cover > single_cover + 0.2, (multi_cover, single_cover)
+
+
+def test_the_images_own_labels_do_not_vote_into_its_3d_segments(tmp_path):
+    """By default a fragment's seg3d comes from frames that are not its image samples: at stride 2 from
+    the frames between them (one seg3d, the cloud stored once), at stride 1 from the other half of the
+    fragment (two seg3d, two cloud rows); `seg3d_own_frame` restores the old voting, recorded in the
+    parameters; `segment --raw` makes the same choices; a single-frame cloud honestly says `own-only`."""
+    from i2pbench.convert import CONVERTERS
+    from i2pbench.convert.config import PrepareConfig
+    from i2pbench.convert.pipeline import prepare
+    from i2pbench.segment.rawframes import RawFrames
+    from i2pbench.segment.rewrite import segment_dataset
+    from i2pbench.synth import synthesize
+
+    synthesize(tmp_path / "raw", "7scenes", scenes=1, frames=4, seed=0)
+    converter = CONVERTERS.get("7scenes")(tmp_path / "raw")
+    runs = {}
+    for name, options in {"stride1": {}, "stride2": {"stride": 2}, "own": {"seg3d_own_frame": True}, "single": {"pairing": "single"}}.items():
+        config = PrepareConfig(fragment_frames=4, segmenter="slic", **options)
+        prepare(converter, tmp_path / name, config, progress=False, annotator=annotator_factory("slic"))
+        runs[name] = {s.sample_id: s for s in read_samples(tmp_path / name)}
+        entries = read_manifest(tmp_path / name / "7scenes")["scenes"]["room01"]
+        runs[name + ":clouds"] = entries["n_clouds"]
+        assert entries["parameters"]["seg3d_own_frame"] is (name == "own")
+    for s in runs["stride1"].values():
+        segments = s.source["segments"]
+        assert segments["seg3d_voting"] == "other-half" and s.frame not in segments["seg3d_frames"] and len(segments["seg3d_frames"]) == 2
+    for s in runs["stride2"].values():
+        assert s.source["segments"] == {"seg3d_voting": "unpaired", "seg3d_frames": [1, 3]}
+    for s in runs["own"].values():
+        assert s.source["segments"] == {"seg3d_voting": "all", "seg3d_frames": [0, 1, 2, 3]}
+    for s in runs["single"].values():
+        assert s.source["segments"] == {"seg3d_voting": "own-only", "seg3d_frames": [s.frame]}
+    sequences = len({s.sequence for s in runs["own"].values()})
+    assert (runs["stride1:clouds"], runs["stride2:clouds"], runs["own:clouds"]) == (2 * sequences, sequences, sequences)
+    # The labels really are the voters' only: fusing them alone gives the stored seg3d, and the image's
+    # own labels, when they vote, change it.
+    sample = runs["stride1"]["7scenes/room01/seq-01/0"]
+    raw_frames = RawFrames("7scenes", tmp_path / "raw", read_manifest(tmp_path / "stride1" / "7scenes")["scenes"]["room01"]["parameters"])
+    frames = [f for f in raw_frames.contributing(sample) if f.frame in sample.source["segments"]["seg3d_frames"]]
+    assert np.array_equal(make_annotator("slic").cloud_segments(sample, frames), sample.seg3d)
+    assert not np.array_equal(runs["own"][sample.sample_id].seg3d, sample.seg3d)
+    assert np.array_equal(runs["own"][sample.sample_id].seg2d, sample.seg2d)  # seg2d is the image's own either way
+    report = segment_dataset(tmp_path / "stride1", "slic", raw_root=tmp_path / "raw")
+    assert report.from_raw == len(runs["stride1"])
+    again = {s.sample_id: s for s in read_samples(tmp_path / "stride1")}
+    assert all(np.array_equal(again[k].seg3d, s.seg3d) and again[k].source["segments"] == s.source["segments"] for k, s in runs["stride1"].items())

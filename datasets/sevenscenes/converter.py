@@ -58,12 +58,13 @@ class SevenScenes(Converter):
         found: dict[str, Path] = {}
         ignored: dict[str, str] = {}
         for folder, subdirs, files in os.walk(self.raw_root):
-            has_seqs = any(SEQ_DIR.match(d) for d in subdirs)
+            seqs = [d for d in subdirs if SEQ_DIR.match(d)]
             subdirs[:] = sorted(d for d in subdirs if not SEQ_DIR.match(d))  # never walk into sequences
-            if not has_seqs:
+            if not seqs:
                 continue
             if not any(f in files for f in SPLIT_FILES.values()):
-                ignored[folder] = f"has seq-XX folders but neither {' nor '.join(SPLIT_FILES.values())}"
+                if any(FRAME_FILE.match(name) for seq in seqs for name in os.listdir(Path(folder) / seq)):
+                    ignored[folder] = f"has seq-XX folders of frames but neither {' nor '.join(SPLIT_FILES.values())}"
                 continue
             name = Path(os.path.abspath(folder)).name
             if name in found:
