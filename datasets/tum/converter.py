@@ -100,7 +100,7 @@ def interpolate_poses(query: np.ndarray, stamps: np.ndarray, rows: np.ndarray, m
         alpha = np.divide(query[use] - stamps[a], span, out=np.zeros(len(use)), where=span > 0)[:, None]
         r0, r1 = Rotation.from_quat(q[a]), Rotation.from_quat(q[b])
         rotation = r0 * Rotation.from_rotvec(alpha * (r0.inv() * r1).as_rotvec())
-        poses[use] = np.hstack([(1 - alpha) * rows[a, :3] + alpha * rows[b, :3], rotation.as_quat()])
+        poses[use] = np.hstack([rows[a, :3] + alpha * (rows[b, :3] - rows[a, :3]), rotation.as_quat()])
     return poses, brackets
 
 

@@ -198,7 +198,7 @@ def prepare(
     check_parameters(writer.dataset_dir, parameters, overwrite)
     summary = PrepareSummary(writer.dataset_dir, ignored=dict(converter.ignored()))
     for where, why in summary.ignored.items():
-        log.warning("left out %s: %s", where, why)
+        log.info("left out %s: %s", where, why)  # the summary carries them; the command prints them
     todo = _plan(converter, chosen, config, writer, summary)
     for scene in [s for s, tasks in todo.items() if not tasks]:  # every sequence empty: nothing to write
         summary.written[scene], summary.skipped[scene] = Counter(), Counter()
