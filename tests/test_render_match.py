@@ -113,7 +113,9 @@ def test_runs_through_the_runner_without_touching_ground_truth(run):
 
 def test_recovers_the_pose_far_better_than_the_prior(run):
     ours, prior = run["render-match"], run["identity-prior"]
-    assert prior["RR"].mean() == 0.0 and prior["RTE"].median() == pytest.approx(0.1, abs=1e-3)
+    # The prior is 5 deg off (RRE does not depend on the cloud's frame; RTE does, since clouds are no
+    # longer stored in a camera's frame: a 5-degree error moves t by its lever arm too).
+    assert prior["RR"].mean() == 0.0 and prior["RRE"].median() == pytest.approx(5.0, abs=1e-3)
     # Measured: RR 1.0, median RTE 0.9 cm and RRE 0.23 deg (the prior: 10 cm, 5 deg).
     assert ours["RR"].mean() >= 5 / 6
     assert ours["RTE"].median() < 0.03 and ours["RRE"].median() < 1.0
