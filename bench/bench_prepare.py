@@ -154,7 +154,7 @@ def run_prepare(raw: Path, fragment_frames: int, workers: int, image: str | None
 STAGES = {  # stage: (module path part, function) whose cumulative times add up to it
     "voxel accumulation": [("convert/cloud.py", "add"), ("convert/cloud.py", "result")],
     "back-projection + moving points": [("convert/cloud.py", "frame_cloud")],
-    "frame loading (decode, register, quantise)": [("convert/pairing.py", "load_frame")],
+    "frame loading (decode, register, quantise)": [("convert/loading.py", "load_frame")],
     "overlap": [("i2pbench/geometry.py", "overlap_ratio")],
     "media encoding": [("i2pbench/imageio.py", "encode_media")],
     "cloud hashing": [("i2pbench/sample.py", "cloud_row")],
