@@ -34,6 +34,7 @@ from .metrics import (
     metric_scale,
     registration_rmse,
     rotation_error_deg,
+    camera_centre_error,
     translation_error,
 )
 from .pose import SETTINGS, PoseConfig, estimate_pose
@@ -54,12 +55,18 @@ RESULT_COLUMNS = [
     "n_corr", "IR_no_depth_share", "n_pnp_inliers", "pose_source", "status", "message", "rr_threshold", "runtime_s",
 ]  # fmt: skip
 SCENE_MEAN_METRICS = ("IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "IR_no_depth_share")
-# The metric variants (EvalConfig fields) and what each value means; the first value of each is MATR's.
+# The metric variants (EvalConfig fields) and what each value means; the first value of each is MATR's,
+# except RTE's: MATR's ||t_gt - t_est|| is measured where its clouds lie (a fragment in a camera near the
+# image's); the suite stores clouds in world or random frames, where the same formula adds a lever arm.
 RRE_DEFINITIONS = {
     "geodesic": "the geodesic angle arccos((trace(R_est^T R_gt) - 1) / 2) (2D3D-MATR)",
     "euler_sum": "the sum of the absolute Euler angles ('xzy', degrees) of R_est^T R_gt (DeepI2P/CorrI2P/CoFiI2P)",
 }
 RR_DEFINITIONS = {"rmse": "RMSE below a threshold (2D3D-MATR)", "rte_rre": "RTE and RRE both below thresholds (KITTI methods, e.g. CorrI2P)"}
+RTE_DEFINITIONS = {
+    "camera_centre": "the distance between the camera centres, ||R_gt^T t_gt - R_est^T t_est|| (the same in any cloud frame)",
+    "cloud_origin": "||t_gt - t_est||, 2D3D-MATR's formula (the cloud origin's displacement in the camera: it grows with the origin's distance from the camera)",
+}
 AVERAGINGS = {"scene_then_dataset": "means over scenes, each scene a mean over its samples (2D3D-MATR)", "pairs": "means over all pairs (samples) of the block"}
 
 
@@ -67,12 +74,14 @@ AVERAGINGS = {"scene_then_dataset": "means over scenes, each scene a mean over i
 class EvalConfig:
     """Thresholds, metric variants and pose-estimation settings of an evaluation. Unknown keys in
     `from_dict` are errors. The variants (`rre_definition`, `rr_definition`, `averaging`,
-    `rr_threshold_by_method`) default to 2D3D-MATR's definitions."""
+    `rr_threshold_by_method`) default to 2D3D-MATR's definitions; `rte_definition` defaults to the
+    camera-centre distance, which does not depend on the frame the cloud is stored in."""
 
     rr_threshold: float = 0.05  # metres, RMSE below it = registered (rr_definition "rmse")
     rr_threshold_by_dataset: dict[str, float] = field(default_factory=dict)  # per-dataset override
     rr_threshold_by_method: dict[str, float] = field(default_factory=dict)  # method row label -> metres, over all else
     rre_definition: Literal["geodesic", "euler_sum"] = "geodesic"  # what the RRE of summaries and RR means
+    rte_definition: Literal["camera_centre", "cloud_origin"] = "camera_centre"  # what RTE (and rule "rte_rre") measures
     rr_definition: Literal["rmse", "rte_rre"] = "rmse"  # registered = RMSE < threshold, or RTE and RRE below theirs
     rr_rte_m: float = 2.0  # rr_definition "rte_rre": RTE below this many metres ...
     rr_rre_deg: float = 5.0  # ... and RRE below this many degrees
@@ -91,7 +100,7 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if self.pnp_setting not in SETTINGS:
             raise ValueError(f"pnp_setting must be one of {SETTINGS}, got {self.pnp_setting!r}")
-        for name, choices in (("rre_definition", RRE_DEFINITIONS), ("rr_definition", RR_DEFINITIONS), ("averaging", AVERAGINGS)):
+        for name, choices in (("rre_definition", RRE_DEFINITIONS), ("rte_definition", RTE_DEFINITIONS), ("rr_definition", RR_DEFINITIONS), ("averaging", AVERAGINGS)):
             check_choice(name, getattr(self, name), tuple(choices))
         for name in ("rr_threshold", "ir_radius_m", "ir_px_radius", "ir_depth_limit_m", "rr_rte_m", "rr_rre_deg"):
             if not getattr(self, name) > 0:
@@ -213,14 +222,15 @@ def _zero_correspondence_metrics(row: dict[str, Any], sample: Sample) -> None:
 
 
 def _pose_metrics(row: dict[str, Any], sample: Sample, T_est: np.ndarray, config: EvalConfig) -> None:
-    """RMSE, both RREs and RTE of an estimated pose, and RR by the rule in force (`rr_threshold` is the
+    """RMSE, both RREs and the RTE in force of an estimated pose, and RR by the rule in force (`rr_threshold` is the
     row's metres threshold: on RMSE, or on RTE beside `rr_rre_deg` on the RRE in force)."""
     scale = metric_scale(sample)
     T_gt = sample.T_cam_from_cloud
     row["RMSE"] = registration_rmse(sample.points, T_gt, T_est, scale)
     row["RRE"] = rotation_error_deg(T_gt, T_est)
     row["RRE_euler"] = euler_sum_error_deg(T_gt, T_est)
-    row["RTE"] = translation_error(T_gt, T_est, scale)
+    rte = camera_centre_error if config.rte_definition == "camera_centre" else translation_error
+    row["RTE"] = rte(T_gt, T_est, scale)
     if config.rr_definition == "rte_rre":
         row["RR"] = float(row["RTE"] < row["rr_threshold"] and row[config.rre_column] < config.rr_rre_deg)
     else:
@@ -280,10 +290,12 @@ def score_predictions(samples: Iterable[Sample], predictions: Mapping[str, Predi
 
 def variant_text(config: EvalConfig) -> str:
     """One sentence naming the metric variant in force: MATR's definitions, or each field that departs
-    from them (`rre_definition`, `rr_definition`, `averaging`, `rr_threshold_by_method`)."""
+    from them (`rre_definition`, `rte_definition`, `rr_definition`, `averaging`, `rr_threshold_by_method`)."""
     changed = []
     if config.rre_definition != "geodesic":
         changed.append(f"rre_definition = {config.rre_definition} (RRE: {RRE_DEFINITIONS[config.rre_definition]})")
+    if config.rte_definition != "camera_centre":
+        changed.append(f"rte_definition = {config.rte_definition} (RTE: {RTE_DEFINITIONS[config.rte_definition]})")
     if config.rr_definition != "rmse":
         changed.append(f"rr_definition = {config.rr_definition} (RR: {RR_DEFINITIONS[config.rr_definition]}, RTE < {config.rr_rte_m} m and RRE < {config.rr_rre_deg} deg)")
     if config.averaging != "scene_then_dataset":
@@ -291,8 +303,8 @@ def variant_text(config: EvalConfig) -> str:
     if config.rr_threshold_by_method:
         changed.append(f"rr_threshold_by_method = {config.rr_threshold_by_method} (metres, per method row)")
     if not changed:
-        return "2D3D-MATR definitions (RRE geodesic, RR on RMSE, scene-then-dataset means, one RR threshold for every method)."
-    return "Not all 2D3D-MATR's: " + "; ".join(changed) + "."
+        return "2D3D-MATR definitions (RRE geodesic, RR on RMSE, scene-then-dataset means, one RR threshold for every method), RTE between camera centres."
+    return "Not the default (2D3D-MATR's, RTE between camera centres): " + "; ".join(changed) + "."
 
 
 def _rr_definition(config: EvalConfig) -> str:
@@ -330,7 +342,7 @@ def definitions(config: EvalConfig) -> dict[str, str]:
         "RMSE": "sqrt(mean over ALL cloud points p of ||T_gt p - T_est p||^2), metres (cloud_scale undone); block values average the pairs with a pose.",
         "RR": f"{_rr_definition(config)}; a failed registration (missing prediction, fewer than {config.min_correspondences} correspondences without a given pose, PnP failure, invalid pose) counts 0.",
         "RRE": f"{rre}; averaged over registered pairs (RR = 1) only; RRE_all: over all pairs with a pose.",
-        "RTE": "Relative translation error ||t_gt - t_est|| in metres, averaged over registered pairs only; RTE_all: over all pairs with a pose.",
+        "RTE": f"Relative translation error (rte_definition '{config.rte_definition}'): {RTE_DEFINITIONS[config.rte_definition]}, in metres, averaged over registered pairs only; RTE_all: over all pairs with a pose.",
         "pose": f"When a prediction gives no pose: cv2.solvePnPRansac, setting '{pose.setting}' ({'P3P minimal solver' if pose.setting == 'reference' else 'USAC, MAGSAC++ score'}), {pose.iterations} iterations, {pose.reprojection_px} px, confidence {pose.confidence}, LM refinement on inliers: {pose.refine}; seeded per sample from seed {config.seed}.",
         "no_correspondences": "A sample answered with neither correspondences nor a pose, or missing from the predictions, has IR = IR_px = FMR = 0; a pose-only answer has them NaN (left out of means).",
         "averaging": _averaging(config),

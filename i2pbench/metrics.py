@@ -41,8 +41,20 @@ def euler_sum_error_deg(T_gt: np.ndarray, T_est: np.ndarray) -> float:
 
 
 def translation_error(T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:
-    """RTE: ||t_gt - t_est|| in metres (`scale` = metres per stored unit)."""
+    """RTE as 2D3D-MATR writes it: ||t_gt - t_est|| in metres (`scale` = metres per stored unit). It
+    depends on the cloud's frame: t is where the cloud's origin lies in the camera, so a rotation error
+    moves it by the origin's distance from the camera times the angle (`camera_centre_error` does not)."""
     return float(np.linalg.norm(T_gt[:3, 3] - T_est[:3, 3]) * scale)
+
+
+def camera_centre_error(T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:
+    """RTE between the camera centres in the cloud's frame, ||R_gt^T t_gt - R_est^T t_est|| in metres: the
+    same for any rigid choice of the cloud's frame, and equal to `translation_error` when the rotations
+    agree (both rotations projected onto SO(3) first, as for `rotation_error_deg`)."""
+    def centre(T: np.ndarray) -> np.ndarray:
+        return -Rotation.from_matrix(T[:3, :3]).as_matrix().T @ np.asarray(T[:3, 3], np.float64)
+
+    return float(np.linalg.norm(centre(T_gt) - centre(T_est)) * scale)
 
 
 def registration_rmse(points: np.ndarray, T_gt: np.ndarray, T_est: np.ndarray, scale: float = 1.0) -> float:

@@ -225,9 +225,14 @@ def test_euler_sum_rre_against_a_hand_computed_rotation():
 
 def test_rr_on_rte_and_rre_thresholds():
     s = small(21)
-    kitti = EvalConfig(rr_definition="rte_rre", rr_rte_m=0.5, rr_rre_deg=6.0)
+    kitti = EvalConfig(rr_definition="rte_rre", rr_rte_m=0.5, rr_rre_deg=6.0, rte_definition="cloud_origin")
     row = score_sample(s, _rotated_answer(s, 0.3), kitti)
-    assert row["RTE"] == pytest.approx(0.3) and row["rr_threshold"] == 0.5
+    assert row["RTE"] == pytest.approx(0.3) and row["rr_threshold"] == 0.5  # MATR's ||t_gt - t_est||
+    # between camera centres: c = -R^T t, so c_est - c_gt = (I - R_diff) R_gt^T t_gt - R_diff R_gt^T (0.3, 0, 0)
+    R_gt, t_gt, R_diff = s.T_cam_from_cloud[:3, :3], s.T_cam_from_cloud[:3, 3], _rot("z", 4.0) @ _rot("x", 3.0)
+    centre_shift = (np.eye(3) - R_diff) @ R_gt.T @ t_gt - R_diff @ R_gt.T @ np.array([0.3, 0.0, 0.0])
+    centred = score_sample(s, _rotated_answer(s, 0.3), EvalConfig(rr_definition="rte_rre", rr_rte_m=0.5, rr_rre_deg=6.0))
+    assert centred["RTE"] == pytest.approx(np.linalg.norm(centre_shift), rel=1e-6) and abs(centred["RTE"] - 0.3) > 1e-3
     assert row["RR"] == 1.0  # 0.3 m < 0.5 m and 4.9996 deg (geodesic) < 6 deg, although RMSE >= 0.3 m
     assert score_sample(s, _rotated_answer(s, 0.3), EvalConfig(rr_threshold=0.05))["RR"] == 0.0  # MATR: on RMSE
     assert score_sample(s, _rotated_answer(s, 0.3), EvalConfig(rr_definition="rte_rre", rr_rte_m=0.5, rr_rre_deg=6.0, rre_definition="euler_sum"))["RR"] == 0.0  # 7 deg
@@ -247,7 +252,7 @@ def test_rr_at_a_per_method_threshold():
 
 
 def test_variant_keys_are_checked_and_named():
-    for bad in ({"rre_definition": "euler"}, {"rr_definition": "rte"}, {"averaging": "scenes"}):
+    for bad in ({"rre_definition": "euler"}, {"rr_definition": "rte"}, {"rte_definition": "origin"}, {"averaging": "scenes"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             EvalConfig.from_dict(bad)
     with pytest.raises(ValueError, match="rre_definition"):
@@ -259,6 +264,9 @@ def test_variant_keys_are_checked_and_named():
     from i2pbench.evaluate import definitions
 
     assert definitions(EvalConfig())["variant"].startswith("2D3D-MATR definitions")
+    assert "camera centres" in definitions(EvalConfig())["RTE"]
+    matr_rte = definitions(EvalConfig(rte_definition="cloud_origin"))
+    assert "rte_definition = cloud_origin" in matr_rte["variant"] and "||t_gt - t_est||" in matr_rte["RTE"]
     text = definitions(EvalConfig(rre_definition="euler_sum", averaging="pairs"))["variant"]
     assert "rre_definition = euler_sum" in text and "averaging = pairs" in text and "rr_definition" not in text
 

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from i2pbench.geometry import backproject, invert, make_pose, perturb_pose, project, transform
 from i2pbench.metrics import (
+    camera_centre_error,
     inlier_ratio_3d,
     inlier_ratio_depth_only,
     inlier_ratio_px,
@@ -39,6 +40,27 @@ def test_translation_offset_gives_rmse_equal_to_offset():
     assert registration_rmse(points, T, offset @ T) == pytest.approx(0.05, abs=1e-12)
     assert translation_error(T, offset @ T) == pytest.approx(0.05, abs=1e-12)
     assert rotation_error_deg(T, offset @ T) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_camera_centre_rte_ignores_the_cloud_frame_and_matr_rte_does_not():
+    # A camera 4 m from the cloud's origin (along its z axis) is rotated by 1 degree about its own centre:
+    # its centre stays put, so the camera-centre RTE is 0, while the origin swings by the chord
+    # 2 * 4 m * sin(0.5 deg) = 6.98 cm in the camera, which MATR's ||t_gt - t_est|| reports.
+    T_gt = make_pose(np.eye(3), [0.0, 0.0, 4.0])
+    turn = make_pose(Rotation.from_rotvec(np.radians([0.0, 1.0, 0.0])).as_matrix(), np.zeros(3))
+    T_est = turn @ T_gt
+    assert camera_centre_error(T_gt, T_est) == pytest.approx(0.0, abs=1e-12)
+    assert translation_error(T_gt, T_est) == pytest.approx(2 * 4.0 * np.sin(np.radians(0.5)), rel=1e-9)
+    # moving the estimated centre by 3 cm sideways gives 3 cm whatever the rotation error, in every frame
+    shifted = T_est @ make_pose(np.eye(3), [0.03, 0.0, 0.0])  # the centre moves to (-0.03, 0, -4) in the cloud
+    assert camera_centre_error(T_gt, shifted) == pytest.approx(0.03, abs=1e-12)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        G = random_pose(rng)  # another frame for the cloud: poses become T @ inv(G)
+        assert camera_centre_error(T_gt @ invert(G), shifted @ invert(G)) == pytest.approx(0.03, abs=1e-9)
+        assert translation_error(T_gt @ invert(G), shifted @ invert(G)) != pytest.approx(translation_error(T_gt, shifted), abs=1e-3)
+    # equal rotations: both definitions give the same value
+    assert camera_centre_error(T_gt, make_pose(np.eye(3), [0.0, 0.05, 4.0])) == pytest.approx(translation_error(T_gt, make_pose(np.eye(3), [0.0, 0.05, 4.0])))
 
 
 def test_rotation_rmse_on_a_circle_is_the_chord():

@@ -16,6 +16,7 @@ EVALUATION_OPTIONS = {
     "rr_rte": typer.Option(None, "--rr-rte", help="--rr-rule rte_rre: RTE below this many metres (default 2)."),
     "rr_rre": typer.Option(None, "--rr-rre", help="--rr-rule rte_rre: RRE below this many degrees (default 5)."),
     "rre": typer.Option(None, "--rre", help="RRE variant: 'geodesic' (2D3D-MATR, default) or 'euler_sum' (sum of absolute Euler angles; DeepI2P/CorrI2P)."),
+    "rte": typer.Option(None, "--rte", help="RTE variant: 'camera_centre' (distance between the camera centres, the same in any cloud frame; default) or 'cloud_origin' (2D3D-MATR's ||t_gt - t_est||, which depends on the cloud's frame)."),
     "averaging": typer.Option(None, "--averaging", help="Dataset and overall values: 'scene_then_dataset' (means over scenes; 2D3D-MATR, default) or 'pairs' (means over all pairs)."),
     "ir_radius": typer.Option(None, "--ir-radius", help="IR: 3D acceptance radius in metres (default 0.05)."),
     "ir_px_radius": typer.Option(None, "--ir-px-radius", help="IR_px: reprojection acceptance radius in pixels (default 8)."),
@@ -29,7 +30,7 @@ EVALUATION_OPTIONS = {
 _FIELDS = {
     "rr_threshold": "rr_threshold", "ir_radius": "ir_radius_m", "ir_px_radius": "ir_px_radius", "fmr_threshold": "fmr_threshold",
     "pnp": "pnp_setting", "pnp_refine": "pnp_refine", "seed": "seed", "bootstrap": "bootstrap_samples",
-    "rr_rule": "rr_definition", "rr_rte": "rr_rte_m", "rr_rre": "rr_rre_deg", "rre": "rre_definition", "averaging": "averaging",
+    "rr_rule": "rr_definition", "rr_rte": "rr_rte_m", "rr_rre": "rr_rre_deg", "rre": "rre_definition", "rte": "rte_definition", "averaging": "averaging",
 }  # fmt: skip
 # option name -> (EvalConfig field, what the key of NAME=METRES names) of the repeatable threshold options
 _THRESHOLD_FIELDS = {"rr_threshold_for": ("rr_threshold_by_dataset", "DATASET"), "rr_threshold_method": ("rr_threshold_by_method", "LABEL")}
@@ -68,6 +69,7 @@ def main(
     rr_rte: Optional[float] = EVALUATION_OPTIONS["rr_rte"],
     rr_rre: Optional[float] = EVALUATION_OPTIONS["rr_rre"],
     rre: Optional[str] = EVALUATION_OPTIONS["rre"],
+    rte: Optional[str] = EVALUATION_OPTIONS["rte"],
     averaging: Optional[str] = EVALUATION_OPTIONS["averaging"],
     ir_radius: Optional[float] = EVALUATION_OPTIONS["ir_radius"],
     ir_px_radius: Optional[float] = EVALUATION_OPTIONS["ir_px_radius"],

@@ -20,6 +20,7 @@ def main(
     rr_rte: Optional[float] = EVALUATION_OPTIONS["rr_rte"],
     rr_rre: Optional[float] = EVALUATION_OPTIONS["rr_rre"],
     rre: Optional[str] = EVALUATION_OPTIONS["rre"],
+    rte: Optional[str] = EVALUATION_OPTIONS["rte"],
     averaging: Optional[str] = EVALUATION_OPTIONS["averaging"],
     ir_radius: Optional[float] = EVALUATION_OPTIONS["ir_radius"],
     ir_px_radius: Optional[float] = EVALUATION_OPTIONS["ir_px_radius"],
