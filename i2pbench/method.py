@@ -3,8 +3,8 @@
 A method is a `Method` subclass with a `name` and a strict dataclass `Config`. The runner builds it with
 `create_method(name, config_mapping)` (in an isolated worker process, `i2pbench.isolation`), calls
 `fit(train_samples, fit_config, workdir)` once per distinct training set when `needs_training` is set
-(training samples carry their GT: training may use it; on a rerun `load(workdir)` replaces `fit`), then
-`predict(view, prior)` for each test sample. `view` is a `SampleView`: the image, intrinsics, cloud,
+(training samples carry their GT: training may use it); every predicting worker then builds a fresh
+instance, calls `load(workdir)` and `predict(view, prior)` for each test sample. `view` is a `SampleView`: the image, intrinsics, cloud,
 colours and segments, never the GT pose or GT edges (touching those raises `LeakError`), and the image's
 depth only when the method declares it in `inputs`. `prior` is the seeded, perturbed pose prior (4x4
 T_cam_from_cloud), or None for a method that sets `uses_prior = False` (it then answers once per sample
@@ -138,6 +138,12 @@ class Method:
     inputs: ClassVar[frozenset[str]] = frozenset()  # optional inputs it reads: see OPTIONAL_INPUTS
     uses_prior: ClassVar[bool] = True  # False: `predict` gets prior=None, and one answer per sample serves every prior level
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        unknown = sorted(set(cls.inputs) - set(OPTIONAL_INPUTS))
+        if unknown:
+            raise TypeError(f"{cls.__qualname__}.inputs: unknown input(s) {unknown}; the optional inputs are {sorted(OPTIONAL_INPUTS)}")
+
     def __init__(self, config: Any = None, device: str = "cpu"):
         self.config = self.Config() if config is None else config
         self.device = device
@@ -146,7 +152,7 @@ class Method:
         """Train on the cell's training samples (with GT) and save what `load` needs under `workdir`."""
 
     def load(self, workdir: Path) -> None:
-        """Restore what an earlier `fit` saved under `workdir` (called instead of `fit` on a rerun)."""
+        """Restore what `fit` saved under `workdir` (called on the fresh instance of each predicting worker)."""
 
     def fingerprint(self) -> dict[str, Any]:
         """Anything beyond the config that decides the results (e.g. an input file's hash); it is part

@@ -3,7 +3,7 @@
 A protocol has cells (one training set each, with the test scenes evaluated after training on it),
 the evaluation settings (`evaluate.EvalConfig`: RR threshold, per-dataset RR thresholds, IR radii,
 PnP setting, RANSAC seed), the pose-prior noise (rotation in
-degrees and translation in metres, drawn per sample from `seed_for(sample_id, seed)`), optional
+degrees and translation in metres, drawn per sample and level by `i2pbench.jobs.prior_for`), optional
 prior-noise sweep levels, sample caps, per-method config defaults and the numbers the paper prints
 (`[[published]]` rows, `i2pbench.published`, checked against the cells and column labels). Shipped
 protocols live in `i2pbench/protocols/<name>.toml`; `load_protocol` takes such a name or a path to a user's file.

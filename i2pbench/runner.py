@@ -252,7 +252,7 @@ def run_benchmark(
     todo.sort(key=lambda j: (j.method.label, j.model_dir or "", j.prior.key))  # consecutive jobs reuse one isolated worker
     for outcome in _progress(map_tasks(execute_job, todo, executor, resources=_resources(device)), len(todo), "predicting", progress):
         outcome.result()  # a job-level error (the data changed under the run) is not a method's failure
-    result.jobs_run, result.jobs_skipped = len(todo), len(plan.jobs) - len(todo) - len(failed_jobs)
+    result.jobs_run, result.jobs_skipped = len(todo), len({j.key for j in plan.jobs}) - len(todo) - len(failed_jobs)  # levels of a prior-free method share a key
     run = {
         "run_format_version": RUN_FORMAT_VERSION,
         "protocol": resolved["protocol"],

@@ -28,7 +28,7 @@ from .reader import SampleReader, find_parts, part_metadata
 from .runfiles import RunFiles
 from .sample import Sample
 from .manifest import verified_sha256
-from .store import parameters_key, read_manifest, scene_files
+from .store import parameters_key, scene_files
 
 
 def even_subset(ids: Sequence[str], cap: int) -> list[str]:
@@ -87,11 +87,6 @@ class DataIndex:
                             return False
         return True
 
-    def pairing(self, dataset: str) -> str | None:
-        """The `pairing` parameter the dataset was prepared with (None when its manifest does not say)."""
-        manifest = read_manifest(self.root / dataset) or {}
-        return (manifest.get("parameters") or {}).get("pairing")
-
 
 INFERENCE_ONLY = "inference_only"  # dataclass field metadata key: the field does not change a trained model
 
@@ -101,6 +96,14 @@ def training_config(cls: type, config: Mapping[str, Any]) -> dict[str, Any]:
     `dataclasses.field(..., metadata={"inference_only": True})`."""
     inference = {f.name for f in dataclasses.fields(cls) if f.metadata.get(INFERENCE_ONLY)}
     return {k: v for k, v in config.items() if k not in inference}
+
+
+def _spec_config(method: Method) -> dict[str, Any]:
+    """A method's config as the plain values a spec keeps, every path made absolute (methods run with a
+    scratch folder as their working directory, `i2pbench.isolation`)."""
+    config = method.config
+    paths = {f.name: getattr(config, f.name).resolve() for f in dataclasses.fields(config) if isinstance(getattr(config, f.name), Path)}
+    return to_mapping(dataclasses.replace(config, **paths))
 
 
 @dataclass(frozen=True)
@@ -148,7 +151,7 @@ class MethodSpec:
         if not overrides:
             return self
         method = create_method(self.name, {**self.config, **overrides})
-        return dataclasses.replace(self, config=to_mapping(method.config))
+        return dataclasses.replace(self, config=_spec_config(method))
 
     def training_key(self) -> dict[str, Any]:
         """What decides this row's trained model: the class, the training fields of the config, the fingerprint."""
@@ -210,7 +213,7 @@ def resolve_methods(rows: Sequence[str | tuple[str, str | None, dict[str, Any]]]
         name = name or label
         values = {**protocol.methods.get(name, {}), **config, **overrides.get(label, {})}
         method = create_method(name, values)
-        specs.append(MethodSpec(label, name, type(method), to_mapping(method.config), method.fingerprint(), data))
+        specs.append(MethodSpec(label, name, type(method), _spec_config(method), method.fingerprint(), data))
     return specs
 
 

@@ -21,7 +21,7 @@ from i2pbench.store import sha256_file
 
 @dataclass(frozen=True)
 class PredictionsFileConfig:
-    path: Path  # the predictions Parquet file
+    path: Path  # the predictions Parquet file (a relative path is resolved against the runner's working directory)
 
 
 class PredictionsFile(Method):
@@ -41,4 +41,4 @@ class PredictionsFile(Method):
         found = self._predictions.get(view.sample_id)
         if found is None:
             raise MissingPrediction(f"{self.config.path}: no row for sample {view.sample_id}")
-        return Prediction(view.sample_id, found.pixels, found.points, found.scores, found.T_cam_from_cloud, found.runtime_s)
+        return found  # as the file states it: correspondences, pose, runtime, stage timings, status and message

@@ -179,11 +179,16 @@ def test_training_lowers_both_losses_and_logs_every_epoch(trained):
     assert all(torch.equal(final[k], v) for k, v in method.model.state_dict().items())
 
 
+def prior_of(sample, rotation_deg: float = 10.0, translation_m: float = 0.2) -> np.ndarray:
+    """The pose prior a run would hand over (the GT moved by exactly the noise), seeded by the sample id."""
+    return perturb_pose(sample.T_cam_from_cloud, rotation_deg, translation_m, np.random.default_rng(seed_for(sample.sample_id, 7)))
+
+
 def _inlier_ratios(method, samples) -> list[float]:
     """IR (3D, 5 cm) of the method's correspondences per sample (NaN without correspondences)."""
     irs = []
     for s in samples:
-        p = method.predict(SampleView(view_fields(s, set())), np.eye(4))
+        p = method.predict(SampleView(view_fields(s, set())), prior_of(s))
         irs.append(inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, IR_RADIUS_M) if len(p.pixels) else float("nan"))
     return irs
 
@@ -212,11 +217,11 @@ def test_trained_model_has_a_clearly_higher_ir_than_the_untrained_one(reference,
 
 
 def test_trained_model_registers_more_pairs_than_the_prior(reference, test_samples):
-    # Measured with the shipped model: 4 of 24 held-out pairs under 5 cm with the `fast` PnP setting,
-    # 1 of 24 (RMSE 0.0498 m, on the edge) with `reference`; the prior at 10 deg / 20 cm registers none.
+    # Measured with the shipped model: 2 of 24 held-out pairs under 5 cm with the `fast` PnP setting
+    # (2 with `reference` too); the prior at 10 deg / 20 cm registers none.
     registered, prior_registered, irs = [], [], []
     for s in test_samples:
-        p = reference.predict(SampleView(view_fields(s, set())), np.eye(4))
+        p = reference.predict(SampleView(view_fields(s, set())), prior_of(s))
         irs.append(inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, IR_RADIUS_M))
         pose = estimate_pose(p.pixels, p.points, s.intrinsics, PNP_SETTING, seed_for(s.sample_id))
         registered.append(pose.success and registration_rmse(s.points, s.T_cam_from_cloud, pose.T) < RR_THRESHOLD_M)
@@ -235,7 +240,7 @@ def test_checkpoint_round_trip_gives_identical_outputs(trained, test_samples):
     loaded = Matr(method.config)
     loaded.load(workdir)
     for s in test_samples[:3]:
-        a, b = method.predict(SampleView(view_fields(s, set())), np.eye(4)), loaded.predict(SampleView(view_fields(s, set())), np.eye(4))
+        a, b = method.predict(SampleView(view_fields(s, set())), prior_of(s)), loaded.predict(SampleView(view_fields(s, set())), prior_of(s))
         assert len(a.pixels) > 0
         np.testing.assert_array_equal(a.pixels, b.pixels)
         np.testing.assert_array_equal(a.points, b.points)
@@ -246,8 +251,8 @@ def test_inference_only_change_loads_the_same_training(trained, test_samples):
     method, workdir = trained
     fewer = Matr(replace(method.config, topk=20))
     fewer.load(workdir)  # same training key: no retraining asked for
-    full = method.predict(SampleView(view_fields(test_samples[0], set())), np.eye(4))
-    top = fewer.predict(SampleView(view_fields(test_samples[0], set())), np.eye(4))
+    full = method.predict(SampleView(view_fields(test_samples[0], set())), prior_of(test_samples[0]))
+    top = fewer.predict(SampleView(view_fields(test_samples[0], set())), prior_of(test_samples[0]))
     assert len(full.pixels) > 20 and len(top.pixels) == 20
     np.testing.assert_array_equal(top.pixels, full.pixels[:20])
     with pytest.raises(WorkdirMismatch):
@@ -310,7 +315,7 @@ def test_one_seed_gives_identical_weights_and_correspondences(quick_runs, test_s
     relaxed = dataclasses.replace(a.config, fine_threshold=0.0)
     a.model.config = b.model.config = relaxed
     for s in test_samples[:2]:
-        pa, pb = a.predict(SampleView(view_fields(s, set())), np.eye(4)), b.predict(SampleView(view_fields(s, set())), np.eye(4))
+        pa, pb = a.predict(SampleView(view_fields(s, set())), prior_of(s)), b.predict(SampleView(view_fields(s, set())), prior_of(s))
         assert len(pa.pixels) > 0
         np.testing.assert_array_equal(pa.pixels, pb.pixels)
         np.testing.assert_array_equal(pa.points, pb.points)
@@ -322,15 +327,16 @@ def test_one_seed_gives_identical_weights_and_correspondences(quick_runs, test_s
 # ---------------------------------------------------------------- predict: inputs and outputs
 
 
-def test_predict_reads_only_the_image_points_and_colours(trained, test_samples):
+def test_predict_reads_only_the_image_points_colours_and_prior(trained, test_samples):
     method, _ = trained
     s = test_samples[2]
-    reference = method.predict(SampleView(view_fields(s, set())), np.eye(4))
+    reference = method.predict(SampleView(view_fields(s, set())), prior_of(s))
     stripped = replace(s, depth=None, seg2d=None, seg3d=None, edges=None, T_cam_from_cloud=np.full((4, 4), np.nan))
-    other_prior = perturb_pose(s.T_cam_from_cloud, 30.0, 1.0, np.random.default_rng(0))
-    again = method.predict(SampleView(view_fields(stripped, set())), other_prior)
+    again = method.predict(SampleView(view_fields(stripped, set())), prior_of(s))  # the same prior, no GT anywhere
     np.testing.assert_array_equal(reference.pixels, again.pixels)
     np.testing.assert_array_equal(reference.points, again.points)
+    elsewhere = method.predict(SampleView(view_fields(s, set())), prior_of(s, 30.0, 1.0))  # the cloud seen from another camera
+    assert not np.array_equal(reference.points, elsewhere.points)
     with pytest.raises(LeakError):
         _ = SampleView(view_fields(s, set())).T_cam_from_cloud
 
@@ -338,7 +344,7 @@ def test_predict_reads_only_the_image_points_and_colours(trained, test_samples):
 def test_prediction_format(trained, test_samples):
     method, _ = trained
     s = test_samples[4]
-    p = method.predict(SampleView(view_fields(s, set())), np.eye(4))
+    p = method.predict(SampleView(view_fields(s, set())), prior_of(s))
     assert p.T_cam_from_cloud is None and p.sample_id == s.sample_id
     assert p.pixels.dtype == np.float32 and p.points.dtype == np.float32 and p.scores.dtype == np.float32
     assert len(p.pixels) > 0 and (p.pixels >= -0.5).all() and (p.pixels[:, 0] <= s.width - 0.5).all() and (p.pixels[:, 1] <= s.height - 0.5).all()
@@ -351,7 +357,7 @@ def test_prediction_format(trained, test_samples):
 def test_an_empty_cloud_gives_no_correspondences(trained, test_samples):
     method, _ = trained
     s = replace(test_samples[0], points=np.zeros((0, 3), np.float32), colors=np.zeros((0, 3), np.uint8))
-    p = method.predict(SampleView(view_fields(s, set())), np.eye(4))
+    p = method.predict(SampleView(view_fields(s, set())), prior_of(s))
     assert p.pixels.shape == (0, 2) and p.points.shape == (0, 3)
 
 
@@ -361,6 +367,6 @@ def test_a_cpu_trained_model_predicts_on_cuda(trained, test_samples):
     gpu = Matr(method.config)
     gpu.device = "cuda"
     gpu.load(workdir)
-    p = gpu.predict(SampleView(view_fields(test_samples[0], set())), np.eye(4))
-    ref = method.predict(SampleView(view_fields(test_samples[0], set())), np.eye(4))
+    p = gpu.predict(SampleView(view_fields(test_samples[0], set())), prior_of(test_samples[0]))
+    ref = method.predict(SampleView(view_fields(test_samples[0], set())), prior_of(test_samples[0]))
     assert abs(len(p.pixels) - len(ref.pixels)) <= 0.05 * len(ref.pixels)

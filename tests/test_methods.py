@@ -47,6 +47,11 @@ def test_depth_is_hidden_unless_declared(sample):
     np.testing.assert_array_equal(view_of(sample, {"depth"}).depth_m, sample.depth_m)
 
 
+def test_an_unknown_input_is_refused_when_the_class_is_made():
+    with pytest.raises(TypeError, match=r"Typo.inputs: unknown input\(s\) \['dept'\]"):
+        type("Typo", (Method,), {"name": "typo", "inputs": frozenset({"dept"})})
+
+
 def test_sample_view_hides_ground_truth(sample):
     view = view_of(sample, {"depth"})
     for name in ("T_cam_from_cloud", "edges", "source", "overlap"):
@@ -98,11 +103,14 @@ def test_oracle_outlier_share_sets_the_inlier_ratio(sample):
 
 def test_predictions_method_reads_a_file(tmp_path, sample):
     pose = perturb_pose(sample.T_cam_from_cloud, 1.0, 0.01, np.random.default_rng(2))
-    path = write_predictions(tmp_path / "pred.parquet", [FilePrediction(sample.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=pose, runtime_s=0.25)])
+    path = write_predictions(tmp_path / "pred.parquet", [FilePrediction(sample.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=pose, runtime_s=0.25, timings={"solve": 0.2})])
     method = create_method("predictions", {"path": str(path)})
     pred = method.predict(view_of(sample), np.eye(4))
     np.testing.assert_array_equal(pred.T_cam_from_cloud, pose)
-    assert pred.runtime_s == 0.25
+    assert pred.runtime_s == 0.25 and pred.timings == {"solve": 0.2}
+    failed = write_predictions(tmp_path / "failed.parquet", [FilePrediction(sample.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), status="method_error", message="no convergence")])
+    said = create_method("predictions", {"path": str(failed)}).predict(view_of(sample), np.eye(4))
+    assert (said.status, said.message) == ("method_error", "no convergence")  # the file's own failure, kept
     other = toy_sample(4, frame=9, width=64, height=48)
     with pytest.raises(MissingPrediction, match=other.sample_id):
         method.predict(view_of(other), np.eye(4))

@@ -17,8 +17,9 @@ from i2pbench.geometry import transform
 from i2pbench.errors import ConfigError, ProtocolError, RunConfigError
 from i2pbench.executor import ExecutorConfig
 from i2pbench.method import METHODS, Method, Prediction
-from i2pbench.predictions import read_predictions
+from i2pbench.predictions import read_predictions, write_predictions
 from i2pbench.protocol import load_protocol, shipped_protocols
+from i2pbench.reader import SampleReader
 from i2pbench.runner import run_benchmark
 from i2pbench.store import DatasetWriter
 from i2pbench.toy import toy_sample
@@ -449,6 +450,16 @@ def test_rows_and_cells_take_their_data_from_named_variants(tmp_path, data):
         run_benchmark(protocol, data, tmp_path / "run2", ["on-other"])
 
 
+def test_a_relative_predictions_path_is_found_by_the_isolated_worker(tmp_path, data, monkeypatch):
+    # the worker runs in a scratch folder: the runner resolves the path against its own working directory
+    samples = list(SampleReader(data))
+    write_predictions(tmp_path / "pred.parquet", [Prediction(s.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=s.T_cam_from_cloud) for s in samples])
+    monkeypatch.chdir(tmp_path)
+    result = run(tmp_path, data, ["predictions"], configs={"predictions": {"path": "pred.parquet"}})
+    assert (result.results["status"] == "ok").all() and (result.results["RR"] == 1.0).all()
+    assert result.summary["methods"]["predictions"]["config"]["path"] == str(tmp_path / "pred.parquet")
+
+
 def test_a_method_that_ignores_the_prior_answers_once_for_every_prior_level(tmp_path, data):
     log = tmp_path / "calls"
     result = run(tmp_path, data, ["prior-free", "identity-prior"], configs={"prior-free": {"counter": str(log)}}, sweep="sweep = [[0.0, 0.0], [2.0, 0.05]]")
@@ -456,6 +467,7 @@ def test_a_method_that_ignores_the_prior_answers_once_for_every_prior_level(tmp_
     rows = result.results[result.results["method"] == "prior-free"]
     assert len(rows) == 3 * 2 * N_TEST and rows.groupby("sample_id")["RMSE"].nunique().max() == 1
     assert len(rows["job"].unique()) == 2 and len(result.results.loc[result.results["method"] == "identity-prior", "job"].unique()) == 6
+    assert result.jobs_run == 2 + 6 and result.jobs_skipped == 0  # jobs count once, not once per prior level
     score = CliRunner().invoke(app, ["score", str(tmp_path / "run"), "--rr-threshold", "0.3"])
     assert score.exit_code == 0, score.output
 

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from i2pbench.geometry import invert, make_pose, resize_image
+from i2pbench.geometry import invert, make_pose, resize_image, transform
 from i2pbench.sample import Sample
 
 from .backbone3d import PyramidTensors
@@ -128,13 +128,18 @@ def random_motion(rng: np.random.Generator, config: MatrConfig, center: np.ndarr
     return make_pose(np.eye(3), center) @ make_pose(R, t) @ make_pose(np.eye(3), -center)
 
 
-def prepare_pair(image: np.ndarray, points: np.ndarray, colors: np.ndarray, config: MatrConfig, rng: np.random.Generator) -> PreparedPair | None:
-    """The model input of an image and a cloud (no ground truth); None for an empty cloud."""
+def prepare_pair(image: np.ndarray, points: np.ndarray, colors: np.ndarray, config: MatrConfig, rng: np.random.Generator, prior: np.ndarray | None = None) -> PreparedPair | None:
+    """The model input of an image and a cloud (no ground truth); None for an empty cloud. With
+    `cloud_frame = "prior"` the points are moved into the camera of `prior` (T_cam_from_cloud)."""
     ids = subsample_ids(len(points), config.max_points, rng)
     if len(ids) == 0:
         return None
-    pts = np.asarray(points, np.float32)[ids]
-    return _assemble(image, ids, pts, point_features(np.asarray(colors)[ids], config), config)
+    pts = np.asarray(points, np.float64)[ids]
+    if config.cloud_frame == "prior":
+        if prior is None:
+            raise ValueError("matr with cloud_frame = 'prior' needs the pose prior")
+        pts = transform(np.asarray(prior, np.float64), pts)
+    return _assemble(image, ids, pts.astype(np.float32), point_features(np.asarray(colors)[ids], config), config)
 
 
 def _assemble(image: np.ndarray, ids: np.ndarray, pts: np.ndarray, feats: np.ndarray, config: MatrConfig) -> PreparedPair:
@@ -154,6 +159,8 @@ def prepare_training_pair(sample: Sample, config: MatrConfig, rng: np.random.Gen
         return None
     pts = sample.points[ids].astype(np.float64)
     T = np.asarray(sample.T_cam_from_cloud, np.float64)
+    if config.cloud_frame == "prior":  # into the GT camera; the augmentation then plays the prior's error
+        pts, T = transform(T, pts), np.eye(4)
     if augment:
         motion = random_motion(rng, config, pts.mean(0))
         pts = pts @ motion[:3, :3].T + motion[:3, 3]

@@ -26,12 +26,13 @@ class Correspondences:
     timings: dict[str, float]
 
 
-def correspondences(model: MatrModel, sample_id: str, image: np.ndarray, points: np.ndarray, colors: np.ndarray, device: torch.device) -> Correspondences:
-    """The model's correspondences for one image-cloud pair (the point subsample is seeded by the
-    sample id and the config seed, so a rerun gives the same answer)."""
+def correspondences(model: MatrModel, sample_id: str, image: np.ndarray, points: np.ndarray, colors: np.ndarray, device: torch.device, prior: np.ndarray | None) -> Correspondences:
+    """The model's correspondences for one image-cloud pair, the cloud seen from the pose `prior` (see
+    `MatrConfig.cloud_frame`; the point subsample is seeded by the sample id and the config seed, so a
+    rerun gives the same answer)."""
     cfg = model.config
     start = time.perf_counter()
-    pair = prepare_pair(image, points, colors, cfg, np.random.default_rng(seed_for(sample_id, cfg.seed)))
+    pair = prepare_pair(image, points, colors, cfg, np.random.default_rng(seed_for(sample_id, cfg.seed)), prior)
     if pair is None:
         return Correspondences(np.zeros((0, 2), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.float32), {"preprocess": time.perf_counter() - start})
     batch = collate([pair]).to(device)

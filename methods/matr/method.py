@@ -2,8 +2,9 @@
 
 `fit` trains on the cell's training samples (which carry depth and GT pose: the GT matches are made
 from them) into the workdir and can resume there; `load` restores the final model; `predict` reads
-ONLY the view's image, points and colours (and its sample id, which seeds the point subsample): never
-its depth, segments or intrinsics, and it ignores the prior (MATR uses none). It returns
+ONLY the view's image, points, colours and the pose prior (and its sample id, which seeds the point
+subsample): never its depth, segments or intrinsics. The prior only moves the cloud into a camera frame
+(`MatrConfig.cloud_frame`): the stored cloud frame is arbitrary, MATR's clouds lie in a camera frame. It returns
 correspondences with scores and no pose: the runner estimates the pose by PnP-RANSAC on them. Timings:
 preprocess, backbones, coarse_matching, fine_matching (seconds).
 
@@ -34,7 +35,6 @@ class Matr(Method):
     name = "matr"
     Config = MatrConfig
     needs_training = True
-    uses_prior = False  # MATR matches without a prior: one answer per sample serves every prior level
 
     def __init__(self, config: MatrConfig | None = None, device: str = "cpu"):
         super().__init__(config, device)
@@ -58,5 +58,5 @@ class Matr(Method):
         device = torch.device(self.device)
         if next(self.model.parameters()).device != device:
             self.model = self.model.to(device)
-        found = correspondences(self.model, view.sample_id, view.image, view.points, view.colors, device)
+        found = correspondences(self.model, view.sample_id, view.image, view.points, view.colors, device, prior)
         return Prediction(view.sample_id, found.pixels, found.points, found.scores, timings=found.timings)

@@ -19,6 +19,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from i2pbench.geometry import perturb_pose, seed_for
 from i2pbench.metrics import inlier_ratio_3d, metric_scale
 from i2pbench.sample import Sample
 
@@ -77,12 +78,19 @@ def run_epoch(model: MatrModel, loader: DataLoader, optimizer: torch.optim.Optim
     return {name: total / max(count, 1) for name, total in totals.items()}
 
 
+def validation_prior(sample: Sample, config: MatrConfig) -> np.ndarray:
+    """A pose prior for a held-out training sample: its GT moved by the augmentation's magnitudes (a
+    rotation of aug_rotation_deg, a translation of sqrt(3) aug_translation_m), seeded by the sample id."""
+    rng = np.random.default_rng(seed_for(sample.sample_id, config.seed))
+    return perturb_pose(sample.T_cam_from_cloud, config.aug_rotation_deg, np.sqrt(3) * config.aug_translation_m, rng)
+
+
 def validate(model: MatrModel, samples: Sequence[Sample], device: torch.device) -> dict[str, float]:
     """Mean IR (3D, 5 cm, from the sample's depth and GT pose) and mean number of correspondences of
     the model's predictions on held-out samples (NaN IR without any)."""
     irs, counts = [], []
     for sample in samples:
-        found = correspondences(model, sample.sample_id, sample.image, sample.points, sample.colors, device)
+        found = correspondences(model, sample.sample_id, sample.image, sample.points, sample.colors, device, validation_prior(sample, model.config))
         counts.append(len(found.pixels))
         if sample.depth is not None and len(found.pixels):
             ir = inlier_ratio_3d(found.pixels, found.points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, VALIDATION_RADIUS_M, metric_scale(sample))
