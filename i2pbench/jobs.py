@@ -120,7 +120,7 @@ def _predict_in_process(method: Method, sample: Sample, prior: np.ndarray) -> Pr
         prediction = method.predict(subject, prior)
         synchronize(method.device)
     except MissingPrediction as exc:
-        return _failed(sample, "missing", str(exc))
+        return _failed(sample, "missing", f"MissingPrediction: {exc}")  # as an isolated worker reports it
     except (Exception, SystemExit) as exc:  # any failure inside the method is that sample's failed registration (Ctrl-C still stops)
         return _failed(sample, "method_error", f"{type(exc).__name__}: {exc}")
     seconds = time.perf_counter() - start
