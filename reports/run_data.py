@@ -161,7 +161,7 @@ def _train_text(train: list[dict[str, Any]]) -> str:
 
 
 def _leak_warnings(summary: dict[str, Any]) -> list[str]:
-    """The run's own leak verdict and warnings (`i2pbench.runner.leak_report`)."""
+    """The run's own leak verdict and warnings (`i2pbench.summary.leak_report`)."""
     out = []
     if summary.get("leaking"):
         reasons = " ".join(summary.get("leak_reasons", [])) or "the run flags its protocol as leaking"
