@@ -33,13 +33,15 @@ from .pointcloud import NodePartition, PointPyramid, build_pyramid, partition_to
 @dataclass
 class Truth:
     """Training targets of one pair: the coarse overlaps and the sampled fine GT matches (pixel flat
-    indices, point indices) with the (M, M) 3D and 2D distances among them."""
+    indices, point indices) with the (M, M) 3D and 2D distances among them, and the GT pose of the
+    pair's (augmented) points."""
 
     coarse: CoarseTruth
     pixels: np.ndarray
     points: np.ndarray
     dist_3d: np.ndarray
     dist_2d: np.ndarray
+    T_cam_from_points: np.ndarray | None = None
 
 
 @dataclass
@@ -85,7 +87,7 @@ class MatrBatch:
                 return PyramidTensors(*[[t.to(device) for t in getattr(value, f.name)] for f in fields(value)])
             return value
 
-        return MatrBatch(**{f.name: move(getattr(self, f.name)) for f in fields(self)})
+        return type(self)(**{f.name: move(getattr(self, f.name)) for f in fields(self)})
 
 
 @lru_cache(maxsize=8)
@@ -172,7 +174,7 @@ def prepare_training_pair(sample: Sample, config: MatrConfig, rng: np.random.Gen
     with np.errstate(invalid="ignore"):
         dist_2d = np.linalg.norm(geo.pixel_uv[pixels][:, None] - geo.point_uv[matched][None], axis=-1)
     dist_2d = np.nan_to_num(dist_2d, nan=np.inf)
-    pair.truth = Truth(coarse, pixels, matched, dist_3d.astype(np.float32), dist_2d.astype(np.float32))
+    pair.truth = Truth(coarse, pixels, matched, dist_3d.astype(np.float32), dist_2d.astype(np.float32), T)
     return pair
 
 
@@ -204,7 +206,10 @@ def collate(pairs: Sequence[PreparedPair | None]) -> MatrBatch | None:
 
 class TrainingPairs(Dataset):
     """Map-style Dataset of prepared training pairs over chosen indices of an indexable sample source
-    (such as the runner's `TrainSamples`); call `set_epoch` before each epoch's DataLoader."""
+    (such as the runner's `TrainSamples`); call `set_epoch` before each epoch's DataLoader. `prepare`
+    makes one pair (a derived method's Dataset sets its own)."""
+
+    prepare = staticmethod(prepare_training_pair)
 
     def __init__(self, samples: Sequence[Sample], indices: Sequence[int], config: MatrConfig, seed: int, augment: bool = True):
         self.samples, self.indices, self.config, self.seed, self.augment = samples, list(indices), config, seed, augment
@@ -219,4 +224,4 @@ class TrainingPairs(Dataset):
     def __getitem__(self, k: int) -> PreparedPair | None:
         index = self.indices[k]
         rng = np.random.default_rng([self.seed, self.epoch, index])
-        return prepare_training_pair(self.samples[index], self.config, rng, self.augment)
+        return self.prepare(self.samples[index], self.config, rng, self.augment)

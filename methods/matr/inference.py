@@ -11,8 +11,8 @@ import torch
 
 from i2pbench.geometry import seed_for
 
-from .data import collate, prepare_pair
-from .model import MatrModel, pixel_coordinates
+from .data import MatrBatch, PreparedPair, collate, prepare_pair
+from .model import Matches, MatrModel, pixel_coordinates
 
 
 @dataclass
@@ -36,13 +36,21 @@ def correspondences(model: MatrModel, sample_id: str, image: np.ndarray, points:
         return Correspondences(np.zeros((0, 2), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.float32), {"preprocess": time.perf_counter() - start})
     batch = collate([pair]).to(device)
     preprocess = time.perf_counter() - start
+    found, _ = run_matching(model, batch, pair, points)
+    found.timings = {"preprocess": preprocess, **found.timings}
+    return found
+
+
+def run_matching(model: MatrModel, batch: MatrBatch, pair: PreparedPair, points: np.ndarray) -> tuple[Correspondences, Matches]:
+    """`model.match` on a collated pair (in eval mode), its answer in stored-image pixels and rows of the
+    input cloud `points`, with the stage timings of `match`; also the raw `Matches`."""
     was_training = model.training
     model.eval()
     try:
         matches, timings = model.match(batch)
     finally:
         model.train(was_training)
-    pixels = pixel_coordinates(matches.pixels.cpu().numpy(), cfg, pair.stored_size)
+    pixels = pixel_coordinates(matches.pixels.cpu().numpy(), model.config, pair.stored_size)
     rows = pair.point_ids[matches.points.cpu().numpy()]
     cloud = np.asarray(points, np.float32)[rows]
-    return Correspondences(pixels, cloud, matches.scores.float().cpu().numpy(), {"preprocess": preprocess, **timings})
+    return Correspondences(pixels, cloud, matches.scores.float().cpu().numpy(), dict(timings)), matches

@@ -25,15 +25,17 @@ from .checkpoint import load_model_state
 from .config import MatrConfig, training_key
 from .inference import correspondences
 from .model import MatrModel
-from .train import train
+from .train import MATR_RECIPE, train
 
 
 class Matr(Method):
-    """Coarse-to-fine 2D-3D matching: patch-to-node with a cross-modal transformer, then pixel-to-point."""
+    """Coarse-to-fine 2D-3D matching: patch-to-node with a cross-modal transformer, then pixel-to-point.
+    `recipe` names what `fit` trains and `load` builds (a method built on MATR sets its own)."""
 
     name = "matr"
     Config = MatrConfig
     needs_training = True
+    recipe = MATR_RECIPE
 
     def __init__(self, config: MatrConfig | None = None, device: str = "cpu"):
         super().__init__(config, device)
@@ -43,19 +45,22 @@ class Matr(Method):
         return {"torch": torch.__version__}
 
     def fit(self, train_samples, config: FitConfig, workdir: Path) -> None:
-        self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device)
+        self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device, self.recipe)
         self.model.eval()
 
     def load(self, workdir: Path) -> None:
-        model = MatrModel(self.config)
+        model = self.recipe.model(self.config)
         model.load_state_dict(load_model_state(Path(workdir), training_key(self.config), "cpu"))
         self.model = model.to(self.device).eval()
 
-    def predict(self, view: SampleView, prior: np.ndarray) -> Prediction:
+    def ready_model(self) -> MatrModel:
+        """The trained model, on `self.device` (moved there on first use)."""
         if self.model is None:
-            raise RuntimeError("matr: call fit or load before predict")
-        device = torch.device(self.device)
-        if next(self.model.parameters()).device != device:
-            self.model = self.model.to(device)
-        found = correspondences(self.model, view.sample_id, view.image, view.points, view.colors, device)
+            raise RuntimeError(f"{self.name}: call fit or load before predict")
+        if next(self.model.parameters()).device != torch.device(self.device):
+            self.model = self.model.to(self.device)
+        return self.model
+
+    def predict(self, view: SampleView, prior: np.ndarray) -> Prediction:
+        found = correspondences(self.ready_model(), view.sample_id, view.image, view.points, view.colors, torch.device(self.device))
         return Prediction(view.sample_id, found.pixels, found.points, found.scores, timings=found.timings)

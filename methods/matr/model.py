@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -37,11 +37,13 @@ class Features:
 @dataclass
 class Matches:
     """Pixel flat indices (into the model-input image), point indices (into the model's points) and
-    cosine scores, best first."""
+    cosine scores, best first; `extras` holds what a subclass's `refine_fine` hook made on the way
+    (MATR: nothing)."""
 
     pixels: Tensor
     points: Tensor
     scores: Tensor
+    extras: dict[str, Tensor] = field(default_factory=dict)
 
 
 class StageClock:
@@ -110,15 +112,25 @@ class MatrModel(nn.Module):
 
     def losses(self, batch: MatrBatch) -> dict[str, Tensor]:
         """`coarse` and `fine` circle losses of a batch with ground truth, and their sum `loss`."""
-        f = self(batch)
+        coarse, fine = self.correspondence_losses(self(batch), batch)
+        return {"loss": coarse + fine, "coarse": coarse, "fine": fine}
+
+    def correspondence_losses(self, f: Features, batch: MatrBatch) -> tuple[Tensor, Tensor]:
+        """The (coarse, fine) circle losses of the features of a batch with ground truth."""
         coarse = coarse_loss(f.patches, f.nodes, batch.coarse_patches, batch.coarse_nodes, batch.coarse_min_overlap, batch.coarse_max_overlap, self.config)
         fine = fine_loss(f.pixels[batch.fine_pixels], f.points[batch.fine_points], batch.fine_dist_3d, batch.fine_dist_2d, self.config)
-        return {"loss": coarse + fine, "coarse": coarse, "fine": fine}
+        return coarse, fine
+
+    def refine_fine(self, pixels: Tensor, points: Tensor, batch: MatrBatch, clock: StageClock) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+        """Hook between coarse and fine matching at inference: the normalised fine pixel and point
+        features fine matching will use, and anything else to hand back in `Matches.extras`. MATR
+        leaves them as they are (a subclass times its own stages on `clock`)."""
+        return pixels, points, {}
 
     @torch.no_grad()
     def match(self, batch: MatrBatch) -> tuple[Matches, dict[str, float]]:
         """Correspondences of one batch and the seconds of its stages (backbones, coarse_matching,
-        fine_matching)."""
+        fine_matching, and whatever `refine_fine` times)."""
         cfg = self.config
         clock = StageClock(batch.image.device)
         with clock("backbones"):
@@ -129,10 +141,12 @@ class MatrModel(nn.Module):
         with clock("fine_matching"):
             pixels = F.normalize(img_fine[0].flatten(1).t(), dim=1)
             points = F.normalize(pcd_fine, dim=1)
+        pixels, points, extras = self.refine_fine(pixels, points, batch, clock)
+        with clock("fine_matching"):
             found = fine_match(pixels, points, self.patch_tables, batch.node_patches, patches, nodes, cfg.fine_topk, cfg.fine_threshold)
             if cfg.topk:
                 found = tuple(x[: cfg.topk] for x in found)
-        return Matches(*found), clock.seconds
+        return Matches(*found, extras=extras), clock.seconds
 
 
 def pixel_coordinates(flat: np.ndarray, config: MatrConfig, stored_size: tuple[int, int]) -> np.ndarray:

@@ -20,6 +20,7 @@ from i2pbench.convert import CONVERTERS, PrepareConfig
 from i2pbench.convert.pipeline import prepare
 from i2pbench.method import FitConfig
 from i2pbench.reader import SampleReader
+from i2pbench.segment import annotator_factory
 from i2pbench.synth import synthesize
 from i2pbench.synth.config import SynthConfig
 
@@ -31,14 +32,14 @@ REFERENCE_EPOCHS = 120  # x 21 training samples: about 2500 steps
 REFERENCE_FIT = FitConfig(protocol="reference", cell="matr", seed=0)
 
 
-def make_reference_data(root: Path) -> Path:
+def make_reference_data(root: Path, segmenter: str | None = None) -> Path:
     """One synthetic 7-Scenes-layout room, four sequences of 24 frames prepared at 160x120 (seq-02 and
     seq-04 are the train split, seq-01 and seq-03 the test split), 6-frame fragments, every 2nd frame an
-    image: 24 + 24 samples. Returns the data root."""
+    image: 24 + 24 samples; with `segmenter`, segments and GT edges too. Returns the data root."""
     root = Path(root)
     synthesize(root / "raw", "7scenes", scenes=1, frames=24, seed=0, config=SynthConfig(sequences_per_scene=4))
-    config = PrepareConfig(fragment_frames=6, stride=2, width=160, height=120, voxel=0.03, max_points=6000)
-    prepare(CONVERTERS.get("7scenes")(root / "raw"), root / "data", config, None, progress=False)
+    config = PrepareConfig(fragment_frames=6, stride=2, width=160, height=120, voxel=0.03, max_points=6000, segmenter=segmenter)
+    prepare(CONVERTERS.get("7scenes")(root / "raw"), root / "data", config, None, progress=False, annotator=annotator_factory(segmenter))
     return root / "data"
 
 

@@ -1,5 +1,6 @@
 """The training loop: fragment-wise hold-out, Adam with a per-epoch decay, a checkpoint and a log line
-per epoch, resume from the newest checkpoint, and the final model.
+per epoch, resume from the newest checkpoint, and the final model. What it trains (model class, pair
+Dataset, collate, validation prediction) is a `Recipe`: MATR's by default, a derived method's otherwise.
 
 Determinism: the model is initialised from the seed; each epoch's order is a permutation drawn from
 (seed, epoch) and each item's randomness from (seed, epoch, index) (see data.py); nothing else draws
@@ -11,7 +12,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ from i2pbench.sample import Sample
 from . import checkpoint
 from .config import MatrConfig, training_key
 from .data import TrainingPairs, collate
-from .inference import correspondences
+from .inference import Correspondences, correspondences
 from .model import MatrModel
 
 VALIDATION_RADIUS_M = 0.05  # the IR radius of MATR's evaluation
@@ -77,12 +79,32 @@ def run_epoch(model: MatrModel, loader: DataLoader, optimizer: torch.optim.Optim
     return {name: total / max(count, 1) for name, total in totals.items()}
 
 
-def validate(model: MatrModel, samples: Sequence[Sample], device: torch.device) -> dict[str, float]:
+def predict_sample(model: MatrModel, sample: Sample, device: torch.device) -> Correspondences:
+    """MATR's prediction on a held-out sample (what validation scores)."""
+    return correspondences(model, sample.sample_id, sample.image, sample.points, sample.colors, device)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """What the loop trains: the model class (built from the config), the Dataset of training pairs
+    (`TrainingPairs`' signature), the DataLoader's collate function and the validation prediction.
+    MATR's is `MATR_RECIPE`; a method built on MATR hands in its own."""
+
+    model: Callable[[MatrConfig], MatrModel]
+    dataset: Callable[[Sequence[Sample], Sequence[int], MatrConfig, int], TrainingPairs]
+    collate: Callable
+    predict: Callable[[MatrModel, Sample, torch.device], Correspondences]
+
+
+MATR_RECIPE = Recipe(MatrModel, TrainingPairs, collate, predict_sample)
+
+
+def validate(model: MatrModel, samples: Sequence[Sample], device: torch.device, predict: Callable = predict_sample) -> dict[str, float]:
     """Mean IR (3D, 5 cm, from the sample's depth and GT pose) and mean number of correspondences of
-    the model's predictions on held-out samples (NaN IR without any)."""
+    the model's predictions (`predict`) on held-out samples (NaN IR without any)."""
     irs, counts = [], []
     for sample in samples:
-        found = correspondences(model, sample.sample_id, sample.image, sample.points, sample.colors, device)
+        found = predict(model, sample, device)
         counts.append(len(found.pixels))
         if sample.depth is not None and len(found.pixels):
             ir = inlier_ratio_3d(found.pixels, found.points, sample.depth_m, sample.intrinsics, sample.T_cam_from_cloud, VALIDATION_RADIUS_M, metric_scale(sample))
@@ -91,17 +113,29 @@ def validate(model: MatrModel, samples: Sequence[Sample], device: torch.device) 
     return {"val_ir": float(np.mean(irs)) if irs else float("nan"), "val_correspondences": float(np.mean(counts)) if counts else 0.0, "val_samples": len(samples)}
 
 
-def build_training(config: MatrConfig, seed: int, device: torch.device) -> tuple[MatrModel, torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
+def build_training(
+    config: MatrConfig, seed: int, device: torch.device, model_cls: Callable[[MatrConfig], MatrModel] = MatrModel
+) -> tuple[MatrModel, torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
     """A freshly initialised model (from `seed`) on `device`, its Adam optimizer and decay schedule."""
     torch.manual_seed(seed)
-    model = MatrModel(config).to(device)
+    model = model_cls(config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=config.lr_decay)
     return model, optimizer, scheduler
 
 
-def train(config: MatrConfig, samples: Sequence[Sample], workdir: Path, fit_seed: int = 0, device: str | torch.device = "cpu") -> MatrModel:
-    """Train (or resume training) into `workdir`; returns the trained model (module docstring)."""
+def train(
+    config: MatrConfig,
+    samples: Sequence[Sample],
+    workdir: Path,
+    fit_seed: int = 0,
+    device: str | torch.device = "cpu",
+    recipe: Recipe = MATR_RECIPE,
+    init_state: dict[str, torch.Tensor] | None = None,
+) -> MatrModel:
+    """Train (or resume training) into `workdir` what `recipe` names; returns the trained model (module
+    docstring). `init_state` (a fine-tuning start) replaces the fresh initialisation unless a
+    checkpoint is resumed."""
     device = torch.device(device)
     workdir = Path(workdir)
     checkpoint.check_or_write_config(workdir, config)
@@ -113,25 +147,27 @@ def train(config: MatrConfig, samples: Sequence[Sample], workdir: Path, fit_seed
         raise ValueError("matr: no training samples")
     val_samples = [samples[k] for k in val_idx[:: max(1, math.ceil(len(val_idx) / config.val_max_samples))]][: config.val_max_samples]
 
-    model, optimizer, scheduler = build_training(config, seed, device)
+    model, optimizer, scheduler = build_training(config, seed, device, recipe.model)
     start = 0
     state = checkpoint.latest_checkpoint(workdir, key)
+    if state is None and init_state is not None:
+        model.load_state_dict(init_state)
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         start = int(state["epoch"])
     checkpoint.truncate_log(workdir, start)
-    dataset = TrainingPairs(samples, train_idx, config, seed)
+    dataset = recipe.dataset(samples, train_idx, config, seed)
     for epoch in range(start, config.epochs):
         began = time.perf_counter()
         dataset.set_epoch(epoch)
         order = np.random.default_rng([seed, epoch]).permutation(len(dataset)).tolist()
-        loader = DataLoader(dataset, batch_size=1, sampler=order, collate_fn=collate, num_workers=config.num_workers)
+        loader = DataLoader(dataset, batch_size=1, sampler=order, collate_fn=recipe.collate, num_workers=config.num_workers)
         lr = optimizer.param_groups[0]["lr"]
         losses = run_epoch(model, loader, optimizer, device, epoch)
         scheduler.step()
-        record = {"epoch": epoch + 1, "lr": lr, **losses, **validate(model, val_samples, device), "train_samples": len(train_idx)}
+        record = {"epoch": epoch + 1, "lr": lr, **losses, **validate(model, val_samples, device, recipe.predict), "train_samples": len(train_idx)}
         record["seconds"] = time.perf_counter() - began
         checkpoint.append_log(workdir, record)
         checkpoint.save_checkpoint(workdir, epoch + 1, key, {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()})

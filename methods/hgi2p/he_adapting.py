@@ -1,0 +1,102 @@
+"""HE-adapting: fine features refined by messages along the heterogeneous edges (Sec. 4.3, Eqs. 6-9).
+
+Step 1, messages: g^P_i = sum_j E^_ij f^P_j / sum_j E^_ij (the edge-weighted mean of the 3D vertex
+features linked to 2D region i) and g^I_j likewise; m^I = Attention(f^I W^I_v, g^P W^P_v, g^P W^P_v),
+the M region queries attending over the M edge-weighted means (one key per region would make the
+attention the identity), m^P likewise with the roles swapped.
+Step 2, interaction: inside each region, the tokens H = [F, m] (a pixel's or point's feature and its
+region's message, 2c wide) go through single-head self-attention with W^Q, W^K, W^V in R^{2c x c};
+G = (1 - beta) F + beta * Attention. Pixels and points outside every region keep F.
+
+Batching: tokens are sorted by region into a padded (R, L, 2c) tensor (L = the largest region) with a
+key mask, and one chunked `scaled_dot_product_attention` covers every region at once (`attention`);
+`loop` is the demo's per-region Python loop, the reference the batched form is tested and timed against.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .attention import chunked_attention
+
+
+def edge_means(edges: Tensor, vertices: Tensor) -> Tensor:
+    """(R, C): per row of `edges` (R, S) the edge-weighted mean of `vertices` (S, C) (zero for a row
+    without edges)."""
+    return edges @ vertices / edges.sum(1, keepdim=True).clamp(min=1e-8)
+
+
+def padded_by_region(region: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor]:
+    """(token rows in region order, their (region, slot) positions as two (T,) tensors) of the tokens
+    with region >= 0, and the (n, L) key mask of the padded layout."""
+    rows = torch.nonzero(region >= 0).squeeze(1)
+    order = rows[torch.sort(region[rows], stable=True).indices]
+    owner = region[order]
+    counts = torch.bincount(owner, minlength=n)
+    starts = torch.cumsum(counts, 0) - counts
+    slot = torch.arange(len(order), device=region.device) - starts[owner]
+    width = int(counts.max()) if len(order) else 0
+    valid = torch.arange(width, device=region.device)[None] < counts[:, None]
+    return order, torch.stack([owner, slot]), valid
+
+
+class RegionSelfAttention(nn.Module):
+    """Single-head self-attention of [feature, message] tokens inside each region, mixed with beta."""
+
+    def __init__(self, dim: int, beta: float, budget: int):
+        super().__init__()
+        self.beta, self.budget = beta, budget
+        self.q, self.k, self.v = (nn.Linear(2 * dim, dim, bias=False) for _ in range(3))
+
+    def attend(self, tokens: Tensor, key_mask: Tensor | None = None) -> Tensor:
+        """Attention of tokens (..., L, 2c) among themselves -> (..., L, c)."""
+        return chunked_attention(self.q(tokens), self.k(tokens), self.v(tokens), self.budget, key_mask)
+
+    def forward(self, features: Tensor, region: Tensor, messages: Tensor) -> Tensor:
+        """G for features (K, c) with regions (K,) (-1 = none) and region messages (R, c), batched."""
+        order, (owner, slot), valid = padded_by_region(region, len(messages))
+        if len(order) == 0:
+            return features
+        tokens = torch.cat([features[order], messages[owner]], 1)
+        padded = tokens.new_zeros((len(messages), valid.shape[1], tokens.shape[1]))
+        padded[owner, slot] = tokens
+        attended = self.attend(padded, valid)[owner, slot]
+        mixed = (1 - self.beta) * features[order] + self.beta * attended
+        return features.index_copy(0, order, mixed)
+
+    def loop(self, features: Tensor, region: Tensor, messages: Tensor) -> Tensor:
+        """`forward` one region at a time (the demo's loop): the reference for tests and the bench."""
+        out = features.clone()
+        for r in range(len(messages)):
+            rows = torch.nonzero(region == r).squeeze(1)
+            if len(rows):
+                tokens = torch.cat([features[rows], messages[r].expand(len(rows), -1)], 1)
+                out[rows] = (1 - self.beta) * features[rows] + self.beta * self.attend(tokens)
+        return out
+
+
+class HEAdapting(nn.Module):
+    """Messages along E^ (step 1), then region self-attention on both sides (step 2)."""
+
+    def __init__(self, dim: int, beta: float, budget: int):
+        super().__init__()
+        self.w_image = nn.Linear(dim, dim, bias=False)  # W^I_v
+        self.w_points = nn.Linear(dim, dim, bias=False)  # W^P_v
+        self.image = RegionSelfAttention(dim, beta, budget)
+        self.points = RegionSelfAttention(dim, beta, budget)
+
+    def messages(self, v2d: Tensor, v3d: Tensor, edges: Tensor) -> tuple[Tensor, Tensor]:
+        """(m^I (M, c), m^P (N, c)) from the vertex features and the row-normalised E^ (M, N)."""
+        g3d, g2d = edge_means(edges, v3d), edge_means(edges.t(), v2d)  # g^P_i, g^I_j
+        m2d = F.scaled_dot_product_attention(self.w_image(v2d)[None], self.w_points(g3d)[None], self.w_points(g3d)[None])[0]
+        m3d = F.scaled_dot_product_attention(self.w_points(v3d)[None], self.w_image(g2d)[None], self.w_image(g2d)[None])[0]
+        return m2d, m3d
+
+    def forward(self, pixels: Tensor, pixel_region: Tensor, points: Tensor, point_region: Tensor, v2d: Tensor, v3d: Tensor, edges: Tensor) -> tuple[Tensor, Tensor]:
+        """Adapted (pixels, points) features; `pixel_region` -1 for pixels not refined."""
+        if edges.numel() == 0:
+            return pixels, points
+        m2d, m3d = self.messages(v2d, v3d, edges)
+        return self.image(pixels, pixel_region, m2d), self.points(points, point_region, m3d)
