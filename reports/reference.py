@@ -38,6 +38,11 @@ class PaperTable:
     def label(self) -> str:
         return self.rows[0].table_label
 
+    @property
+    def ablation(self) -> bool:
+        """A compact table whose rows carry switches or settings (the ablations' own layouts)."""
+        return self.layout == "compact" and any(r.switches or r.settings for r in self.rows)
+
 
 def suite_metric(row: PublishedRow) -> str:
     """The suite's name of a published row's metric (`RTE_m` -> `RTE`)."""

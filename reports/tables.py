@@ -5,10 +5,12 @@ Layouts (each a `model.Table` of `Block`s):
 - `per_dataset_table` (Table 2): per test dataset an IR and an RR block, a column per scene, AVG;
 - `pose_error_tables` (Table 4, TUM; KITTI): per test dataset a block per scene (its label as the paper
   titles it: fr1, ...) of IR, RR, RTE/m and RRE/deg, and an AVG block;
-- `compact_tables` (Tables 3, 5, 6, 10 and the ablations): one row per method of one value per metric
-  (Venue, IR, RR / RTE, RRE ...), over a dataset, a cell or every cell pooled (the supplement's mean over
-  the cross-scene setting); one per compact paper table, else one pooled table;
-- `runtime_table` (the supplement's runtime table): milliseconds per stage.
+- `compact_tables` (Tables 3, 5, 6, 10): one row per method of one value per metric (Venue, IR, RR /
+  RTE, RRE ...), over a dataset, a cell or every cell pooled (the supplement's mean over the
+  cross-scene setting); one per compact paper table, else one pooled table;
+- the ablations (Tables 7-9, 11-13) in their own layouts: `ablations.py`;
+- `runtime_table`: milliseconds per stage, every stage a method times; the paper's runtime table
+  (Table 14: segmentation, initialisation, MP-mining, HE-adapting, HC-pruning, All, FPS): `runtime.py`.
 Values come from the RUN's summary.json (`i2pbench.summary`: scene means, dataset and pooled blocks as
 the run's averaging defines them); reports never re-aggregate. Reported rows come from the protocol's
 `[[published]]` rows (`reference`). Renderers (LaTeX, Markdown, CSV) only format what is here.
@@ -260,11 +262,12 @@ def pose_error_tables(run: RunData, stats: SceneStats) -> list[Table]:
 
 
 def compact_tables(run: RunData, stats: SceneStats) -> list[Table]:
-    """Tables 3, 5, 6, 10 and the ablations' layout: one table per compact paper table the protocol
-    carries (its metrics, scopes, switches and settings), and a pooled IR/RR/RTE/RRE table (the
-    supplement's mean over every cell) when none of them is pooled."""
+    """Tables 3, 5, 6 and 10: one table per compact paper table the protocol carries (its metrics,
+    scopes, venues), and a pooled IR/RR/RTE/RRE table (the supplement's mean over every cell) when none
+    of the compact tables, ablations included, is pooled. The ablations have their own layouts
+    (`ablations.py`)."""
     papers = [t for t in reference.paper_tables(run.published) if t.layout == "compact"]
-    tables = [_compact(run, stats, paper.rows, f"paper_{_slug(paper.label)}", f"{paper.table}, one value per method", paper) for paper in papers]
+    tables = [_compact(run, stats, paper.rows, f"paper_{_slug(paper.label)}", f"{paper.table}, one value per method", paper) for paper in papers if not paper.ablation]
     if not any(not r.cell and not r.dataset for paper in papers for r in paper.rows):
         metrics = _shown(run, POSE_TABLE_METRICS)
         tables.append(_compact(run, stats, [], "pooled", "Mean over every cell and test scene", None, metrics))
@@ -380,8 +383,12 @@ def runtime_table(run: RunData) -> Table:
 
 def all_tables(run: RunData) -> list[Table]:
     """Every table a report writes, in the paper's order."""
+    from .ablations import ablation_tables  # they build on this module's pieces
+    from .runtime import paper_runtime_table
+
     stats = SceneStats(run)
-    return [cross_scene_table(run, stats), per_dataset_table(run, stats), *compact_tables(run, stats), *pose_error_tables(run, stats), runtime_table(run)]
+    tables = [cross_scene_table(run, stats), per_dataset_table(run, stats), *compact_tables(run, stats), *ablation_tables(run, stats), *pose_error_tables(run, stats)]
+    return tables + [runtime_table(run), *paper_runtime_table(run)]
 
 
 def _metric_label(metric: str) -> str:

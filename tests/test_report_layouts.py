@@ -179,7 +179,8 @@ def test_rgbdv2_table6_and_an_ablation_render_generically(tmp_path):
     deltas = {r.method: r.deltas for r in block.rows if not r.reported}
     assert deltas["hgi2p"] == pytest.approx([0.5 - 0.558, 1.0 - 0.690]) and deltas["hgi2p-noprune"] == pytest.approx([0.5 - 0.494, 1.0 - 0.661])
     assert r"$\checkmark$ & $\checkmark$" in render_latex(ablation).replace(r"\textit{$\checkmark$}", r"$\checkmark$")
-    assert "paper_tab_ab_4" not in tables  # the runtime table's paper-only columns belong to the method's issue
+    runtime = tables["paper_tab_ab_4"]  # the runtime table in the paper's layout (reports/runtime.py, tested in test_hgi2p_reports.py)
+    assert [r.method for r in runtime.blocks[0].rows] == ["Hg-I2P", "MATR"]  # the printed rows only: these rows time no stage
 
 
 def test_a_users_own_published_row_is_shown_with_its_delta(tmp_path):

@@ -25,6 +25,7 @@ from i2pbench.methods.matr.method import Matr
 from i2pbench.methods.matr.train import Recipe, train
 from i2pbench.segment import Segmenter, make_segmenter
 
+from .ablation import PAPER_SETUP
 from .config import HgI2PConfig
 from .data import HgTrainingPairs, collate
 from .inference import predict_pair, validation_answer
@@ -40,6 +41,7 @@ class HgI2P(Matr):
     Config = HgI2PConfig
     inputs = frozenset({"segments"})
     recipe = HG_RECIPE
+    paper_setup = PAPER_SETUP  # the paper's ablation switches and settings of a config (reports/ablations.py)
 
     def __init__(self, config: HgI2PConfig | None = None, device: str = "cpu"):
         super().__init__(config, device)
