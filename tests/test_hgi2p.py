@@ -29,7 +29,7 @@ from i2pbench.runner import run_benchmark
 
 FIT = FitConfig(protocol="test", cell="hgi2p", seed=0)
 NOISE = {"prior_noise_deg": 5.0, "prior_noise_m": 0.1}
-TRAIN = {"epochs": 6, "max_points": 2000, "val_max_samples": 1, **NOISE}
+TRAIN = {"epochs": 16, "max_points": 2000, "val_max_samples": 1, **NOISE}  # the edge term drops once the features align (~10 epochs)
 QUICK = {"epochs": 1, "max_points": 600, "val_max_samples": 1, **NOISE}  # the determinism runs
 RELAXED = {"fine_threshold": 0.0}  # inference only: every mutual pair, so pruning has work on a short training
 
@@ -64,7 +64,7 @@ def _config(**values) -> HgI2PConfig:
 
 @pytest.fixture(scope="session")
 def trained(train_samples, tmp_path_factory):
-    """The tiny preset trained for 6 epochs on the 24 training samples (one fragment held out)."""
+    """The tiny preset trained for 16 epochs (336 steps) on the 24 training samples (one fragment held out)."""
     workdir = tmp_path_factory.mktemp("hgi2p_model")
     method = HgI2P(_config(**TRAIN))
     method.fit(train_samples, FIT, workdir)
@@ -116,7 +116,8 @@ def test_every_stage_has_the_expected_shapes_and_finite_values(batch):
     assert pixels.shape == f.pixels.shape and points.shape == f.points.shape and torch.isfinite(pixels).all() and torch.isfinite(points).all()
     torch.testing.assert_close(pixels.norm(dim=1), torch.ones(len(pixels)))
     refined = model.he_pixel_ok & (b.pixel_region >= 0)
-    assert not torch.allclose(pixels[refined], f.pixels[refined]) and torch.equal(pixels[~refined], f.pixels[~refined])
+    assert not torch.allclose(pixels[refined], f.pixels[refined])
+    torch.testing.assert_close(pixels[~refined], f.pixels[~refined])  # outside the refined pixels: as MATR's (re-normalised)
     losses = model.losses(b)
     assert set(losses) == {"loss", "corr", "coarse", "fine", "edge"} and all(torch.isfinite(v) and v > 0 for v in losses.values())
     torch.testing.assert_close(losses["loss"], losses["corr"] + cfg.lambda1 * losses["edge"])
@@ -175,10 +176,10 @@ def test_training_lowers_both_losses_and_logs_every_epoch(trained):
     method, workdir = trained
     log = read_log(workdir)
     assert [r["epoch"] for r in log] == list(range(1, TRAIN["epochs"] + 1))
-    first, last = log[0], log[-1]
-    print(f"fixture training: corr {first['corr']:.3f} -> {last['corr']:.3f}, edge {first['edge']:.3f} -> {last['edge']:.3f}, val IR {last['val_ir']:.3f}")
+    first, last = ({k: np.mean([r[k] for r in part]) for k in ("corr", "edge")} for part in (log[:3], log[-3:]))  # epoch means are noisy
+    print(f"fixture training, first -> last 3 epochs: corr {first['corr']:.3f} -> {last['corr']:.3f}, edge {first['edge']:.3f} -> {last['edge']:.3f}, val IR {log[-1]['val_ir']:.3f}")
     assert last["corr"] < 0.9 * first["corr"] and last["edge"] < 0.8 * first["edge"]
-    assert all(r["train_samples"] == 21 for r in log) and np.isfinite(last["val_ir"])
+    assert all(r["train_samples"] == 21 for r in log) and np.isfinite(log[-1]["val_ir"])
     stored = json.loads((workdir / "config.json").read_text())
     assert stored["config"]["prior_noise_deg"] == 5.0 and stored["config"]["mp_paths"] == ["E1", "E2", "E3"]
     final = load_file(str(workdir / "model.safetensors"))

@@ -43,7 +43,7 @@ def test_hgi2p_presets_sit_on_matr_presets_and_explicit_values_win():
 
 
 def test_config_is_strict_and_checked():
-    for bad, match in (({"mp_paths": ["E4"]}, "mp_paths"), ({"beta": 1.5}, "beta"), ({"tau_rej": "adaptive"}, "tau_rej"), ({"mp_dim": 30, "mp_heads": 4}, "mp_dim"), ({"image_width": 150}, "divisible")):
+    for bad, match in (({"mp_paths": ["E4"]}, "mp_paths"), ({"beta": 1.5}, "beta"), ({"tau_rej": "adaptive"}, "tau_rej"), ({"mp_dim": 30, "mp_heads": 4}, "mp_dim"), ({"image_width": 150}, "divisible"), ({"segmenter": "fastsam"}, "segmenter")):
         with pytest.raises(ConfigError, match=match):
             from_mapping(HgI2PConfig, bad, "test")
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from i2pbench.methods.matr.config import INFERENCE_ONLY, MatrConfig
+from i2pbench.segment import SEGMENTERS
 
 # Multi-path maps MP-mining can take as pair features: the paper's E1 = E_I2I E~, E2 = E~ E_P2P,
 # E3 = E_I2I E~ E_P2P on feature affinities; the demo's distance-based twins (d: affinities of pixel
@@ -87,6 +88,8 @@ class HgI2PConfig(MatrConfig):
             problems.append("alpha, alpha_pos, tau_2d, delta_rej and pnp_reprojection_px must be positive")
         if min(self.prior_noise_deg, self.prior_noise_m, self.lambda1, self.fallback_rotation_deg, self.fallback_translation_m) < 0:
             problems.append("prior noise, lambda1 and the fallback distances must be >= 0")
+        if self.segmenter and self.segmenter not in SEGMENTERS.names():
+            problems.append(f"segmenter must be '' or one of {SEGMENTERS.names()}, got {self.segmenter!r}")
         if not 0 <= self.beta <= 1 or not 0 < self.tau_rej_keep <= 1 or not -1 <= self.tau_rej_fixed <= 1 or not 0 <= self.edge_threshold <= 1:
             problems.append("beta and edge_threshold must lie in [0, 1], tau_rej_keep in (0, 1], tau_rej_fixed in [-1, 1]")
         if problems:

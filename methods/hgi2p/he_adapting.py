@@ -8,9 +8,11 @@ Step 2, interaction: inside each region, the tokens H = [F, m] (a pixel's or poi
 region's message, 2c wide) go through single-head self-attention with W^Q, W^K, W^V in R^{2c x c};
 G = (1 - beta) F + beta * Attention. Pixels and points outside every region keep F.
 
-Batching: tokens are sorted by region into a padded (R, L, 2c) tensor (L = the largest region) with a
-key mask, and one chunked `scaled_dot_product_attention` covers every region at once (`attention`);
-`loop` is the demo's per-region Python loop, the reference the batched form is tested and timed against.
+Batching: tokens are sorted by region; the regions of one size class (token counts in (2^(k-1), 2^k])
+go into one padded (R_k, L_k, 2c) tensor with a key mask and one chunked `scaled_dot_product_attention`
+(`attention`), so padding costs at most 4x the exact scores and the Python loop runs over the few size
+classes, never over regions. `loop` is the demo's per-region loop, the reference the batched form is
+tested and timed against.
 """
 
 from __future__ import annotations
@@ -28,18 +30,15 @@ def edge_means(edges: Tensor, vertices: Tensor) -> Tensor:
     return edges @ vertices / edges.sum(1, keepdim=True).clamp(min=1e-8)
 
 
-def padded_by_region(region: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor]:
-    """(token rows in region order, their (region, slot) positions as two (T,) tensors) of the tokens
-    with region >= 0, and the (n, L) key mask of the padded layout."""
+def by_region(region: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The tokens with region >= 0 in region order: (their rows, their region, their slot in it) and
+    the (n,) token count of every region."""
     rows = torch.nonzero(region >= 0).squeeze(1)
     order = rows[torch.sort(region[rows], stable=True).indices]
     owner = region[order]
     counts = torch.bincount(owner, minlength=n)
-    starts = torch.cumsum(counts, 0) - counts
-    slot = torch.arange(len(order), device=region.device) - starts[owner]
-    width = int(counts.max()) if len(order) else 0
-    valid = torch.arange(width, device=region.device)[None] < counts[:, None]
-    return order, torch.stack([owner, slot]), valid
+    slot = torch.arange(len(order), device=region.device) - (torch.cumsum(counts, 0) - counts)[owner]
+    return order, owner, slot, counts
 
 
 class RegionSelfAttention(nn.Module):
@@ -55,14 +54,24 @@ class RegionSelfAttention(nn.Module):
         return chunked_attention(self.q(tokens), self.k(tokens), self.v(tokens), self.budget, key_mask)
 
     def forward(self, features: Tensor, region: Tensor, messages: Tensor) -> Tensor:
-        """G for features (K, c) with regions (K,) (-1 = none) and region messages (R, c), batched."""
-        order, (owner, slot), valid = padded_by_region(region, len(messages))
+        """G for features (K, c) with regions (K,) (-1 = none) and region messages (R, c), batched: the
+        regions of each size class (token counts within a factor of 2) in one padded attention."""
+        order, owner, slot, counts = by_region(region, len(messages))
         if len(order) == 0:
             return features
         tokens = torch.cat([features[order], messages[owner]], 1)
-        padded = tokens.new_zeros((len(messages), valid.shape[1], tokens.shape[1]))
-        padded[owner, slot] = tokens
-        attended = self.attend(padded, valid)[owner, slot]
+        attended = tokens.new_empty((len(order), features.shape[1]))
+        size_class = torch.ceil(torch.log2(counts.clamp(min=1).to(torch.float32))).long()
+        for cls in torch.unique(size_class[counts > 0]).tolist():
+            members = torch.nonzero((size_class == cls) & (counts > 0)).squeeze(1)
+            local = torch.full_like(counts, -1)
+            local[members] = torch.arange(len(members), device=counts.device)
+            rows = torch.nonzero(local[owner] >= 0).squeeze(1)
+            width = int(counts[members].max())
+            padded = tokens.new_zeros((len(members), width, tokens.shape[1]))
+            padded[local[owner[rows]], slot[rows]] = tokens[rows]
+            keys = torch.arange(width, device=counts.device)[None] < counts[members][:, None]
+            attended[rows] = self.attend(padded, keys)[local[owner[rows]], slot[rows]]
         mixed = (1 - self.beta) * features[order] + self.beta * attended
         return features.index_copy(0, order, mixed)
 

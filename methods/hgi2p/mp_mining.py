@@ -5,8 +5,8 @@ by row and by column (so every map is a weighted mean of E~'s entries, in [0, 1]
 demo normalises the same way), E0 = E~ itself; the `d` twins use the distance affinities. Each pair
 (i, j) becomes a token: Linear(K -> dim) of its K path values (the per-pair reading of W^F in
 R^{3MN x MN}, as the demo codes it); one multi-head attention layer over the tokens (residual and
-LayerNorm); Linear(dim -> 1) and a sigmoid give E^ in (0, 1), the predicted IoU, multiplied by the
-prior mask; `normalise_rows` gives the row-wise L1-normalised E^ the rest of the model uses.
+LayerNorm); Linear(dim -> 1) and a sigmoid give E^ in (0, 1), the predicted IoU (starting near
+`EDGE_PRIOR`), multiplied by the prior mask; `normalise_rows` gives the row-wise L1-normalised E^ the rest of the model uses.
 
 Attention over the M*N tokens, `attention`:
 - "full": every token attends to every token (the paper and the demo), `scaled_dot_product_attention`
@@ -17,6 +17,7 @@ Attention over the M*N tokens, `attention`:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -26,6 +27,9 @@ from .attention import MultiHeadAttention
 from .graph import Affinities
 
 EPS = 1e-8
+# E^ starts near this IoU (the head's bias), about the mean GT IoU of an edge (0.15 and 0.16 in the
+# synthetic rooms' slic segments): from 0.5, Adam would spend a thousand steps moving the bias alone.
+EDGE_PRIOR = 0.1
 
 
 def normalise_rows(x: Tensor) -> Tensor:
@@ -59,6 +63,7 @@ class MPMining(nn.Module):
         self.layers = nn.ModuleList(MultiHeadAttention(dim, heads, budget) for _ in range(1 if attention == "full" else 2))
         self.norms = nn.ModuleList(nn.LayerNorm(dim) for _ in self.layers)
         self.head = nn.Linear(dim, 1)
+        nn.init.constant_(self.head.bias, math.log(EDGE_PRIOR / (1 - EDGE_PRIOR)))
 
     def forward(self, graph: Affinities, mask: Tensor) -> Tensor:
         """(M, N) E^ in [0, 1], zero outside the prior mask (before the row normalisation)."""

@@ -1,0 +1,275 @@
+"""Benchmark of the `hgi2p` method against `matr` (untrained weights unless said: the cost does not depend on them).
+
+Subcommands (each case in its own spawned process, medians over the repeats after one warm-up):
+- `latency`: per-stage milliseconds of matr, hgi2p-noprune and hgi2p on synthetic rooms with slic segments,
+  for the `tiny` preset at 160x120 / 6e3 points and at 640x480 / 3e4 points, and `--paper` for the paper
+  preset at 640x480 / 3e4 points (meant for a GPU); the graph's share: (MP-mining + HE-adapting +
+  HC-pruning) / matr's total, with and without the query image's segmentation.
+- `he`: HE-adapting's region self-attention, batched (one padded, chunked attention) against the
+  demo's per-region loop, at the tiny and paper token counts; the outputs are checked equal.
+- `mp`: MP-mining time and peak memory at M = N = 32, 64, 128 for "full" (chunked SDPA over M*N tokens)
+  and "axial" attention, inference (no grad) and one training step (forward + backward). Peak memory:
+  the rise of the process's peak RSS over the case (CPU) or the peak allocated GPU memory.
+- `demo RUN`: a finished demo RUN with hgi2p, hgi2p-noprune and matr rows: IR and RR from its
+  summary.json side by side, and hgi2p's edge precision on the test samples (the RUN's trained model,
+  the RUN's priors; `i2pbench.methods.hgi2p.edges` defines it), which the predictions file cannot carry yet.
+
+Run: .venv/bin/python bench/bench_hgi2p.py latency|he|mp [--device cpu] [--threads 1]
+     .venv/bin/python bench/bench_hgi2p.py demo /tmp/hg-demo/run
+Prints tables, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from tabulate import tabulate
+
+MATR_STAGES = ("preprocess", "backbones", "coarse_matching", "fine_matching")
+GRAPH_STAGES = ("mp_mining", "he_adapting", "hc_pruning")
+CASES = [("tiny", 160, 120, 6000), ("tiny", 640, 480, 30000)]
+PAPER_CASE = ("paper", 640, 480, 30000)
+
+
+def make_data(root: Path, width: int, height: int, points: int) -> Path:
+    """One synthetic room (8 frames, 4-frame fragments) prepared at width x height with slic segments."""
+    from i2pbench.convert import PrepareConfig, get_converter
+    from i2pbench.convert.pipeline import prepare
+    from i2pbench.segment import annotator_factory
+    from i2pbench.synth import synthesize
+
+    raw = root / "raw"
+    if not raw.exists():
+        synthesize(raw, "7scenes", scenes=1, frames=8, seed=0)
+    out = root / f"data_{width}x{height}_{points}"
+    config = PrepareConfig(fragment_frames=4, stride=2, width=width, height=height, voxel=0.01, max_points=points, segmenter="slic")
+    prepare(get_converter("7scenes")(raw), out, config, None, progress=False, annotator=annotator_factory("slic"))
+    return out
+
+
+def peak_mb(device: str) -> float:
+    """Peak resident memory of this process (CPU) or peak allocated GPU memory, in MB."""
+    if device.startswith("cuda"):
+        import torch
+
+        return torch.cuda.max_memory_allocated() / 2**20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _threads(threads: int) -> int:
+    import torch
+
+    if threads:
+        torch.set_num_threads(threads)
+    return torch.get_num_threads()
+
+
+def latency_case(args: tuple) -> dict:
+    """Median stage seconds of the three rows on one prepared data set (in a fresh process)."""
+    preset, data, device, repeats, threads = args
+    import torch
+
+    from i2pbench.geometry import perturb_pose
+    from i2pbench.method import SampleView, view_fields
+    from i2pbench.methods.hgi2p import HgI2P, HgI2PConfig
+    from i2pbench.methods.matr import Matr, MatrConfig
+    from i2pbench.reader import SampleReader
+
+    _threads(threads)
+    samples = list(SampleReader(data))
+    rows = {
+        "matr": Matr(MatrConfig(preset=preset, fine_threshold=0.0)),
+        "hgi2p-noprune": HgI2P(HgI2PConfig(preset=preset, fine_threshold=0.0, pruning=False, prior_noise_deg=5.0, prior_noise_m=0.1)),
+        "hgi2p": HgI2P(HgI2PConfig(preset=preset, fine_threshold=0.0, prior_noise_deg=5.0, prior_noise_m=0.1)),
+    }
+    torch.manual_seed(0)
+    for method in rows.values():
+        method.device = device
+        method.model = method.recipe.model(method.config).to(device).eval()
+    out = {}
+    for label, method in rows.items():
+        times: dict[str, list[float]] = {}
+        for k in range(repeats + 1):
+            s = samples[k % len(samples)]
+            prior = perturb_pose(s.T_cam_from_cloud, 5.0, 0.1, np.random.default_rng(k))
+            timings = method.predict(SampleView(view_fields(s, {"segments"})), prior).timings
+            if k:
+                for stage, seconds in timings.items():
+                    times.setdefault(stage, []).append(seconds)
+        out[label] = {stage: float(np.median(v)) for stage, v in times.items()}
+    out["regions"] = [int(samples[0].seg2d.max()), int(len(np.unique(samples[0].seg3d[samples[0].seg3d >= 0])))]
+    out["points"] = int(len(samples[0].points))
+    return out
+
+
+def latency(args: argparse.Namespace) -> None:
+    cases = CASES + ([PAPER_CASE] if args.paper else [])
+    context = multiprocessing.get_context("spawn")
+    table = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset, width, height, points in cases:
+            data = make_data(Path(tmp), width, height, points)
+            with context.Pool(1) as pool:
+                r = pool.apply(latency_case, ((preset, data, args.device, args.repeats, args.threads),))
+            matr_total = sum(r["matr"].values())
+            for label in ("matr", "hgi2p-noprune", "hgi2p"):
+                st = r[label]
+                own = sum(v for k, v in st.items() if k != "segmentation")
+                graph = sum(st.get(k, 0.0) for k in GRAPH_STAGES)
+                row = [f"{preset} @ {width}x{height}, {r['points']} pts, M/N {r['regions'][0]}/{r['regions'][1]}", label]
+                row += [1000 * st.get(k, np.nan) for k in ("segmentation", *MATR_STAGES, *GRAPH_STAGES)]
+                row += [1000 * own, 1000 * (own + st.get("segmentation", 0.0)), 100 * graph / matr_total]
+                table.append(row)
+    headers = ["case", "row", "segm.", *MATR_STAGES, *GRAPH_STAGES, "total w/o segm.", "total", "graph % of matr"]
+    print(f"device {args.device}, {args.threads or 'default'} torch threads, medians of {args.repeats} predictions, untrained weights, fine_threshold 0")
+    print(tabulate(table, headers, floatfmt=".1f"))
+
+
+def he_case(args: tuple) -> dict:
+    """Batched and looped region self-attention on `tokens` tokens in `regions` regions of uneven sizes."""
+    tokens, regions, dim, device, repeats, threads = args
+    import torch
+
+    from i2pbench.methods.hgi2p.he_adapting import RegionSelfAttention
+
+    _threads(threads)
+    torch.manual_seed(0)
+    layer = RegionSelfAttention(dim, 0.1, 1 << 24).to(device)
+    sizes = np.random.default_rng(0).dirichlet(np.full(regions, 2.0)) * tokens
+    region = torch.from_numpy(np.repeat(np.arange(regions), np.maximum(sizes.astype(int), 1))[:tokens]).to(device)
+    region = region[torch.randperm(len(region), device=device)]
+    feats, messages = torch.randn(len(region), dim, device=device), torch.randn(regions, dim, device=device)
+    out, seconds = {}, {}
+    with torch.no_grad():
+        for name, fn in (("batched", layer.forward), ("loop", layer.loop)):
+            runs = []
+            for k in range(repeats + 1):
+                if device.startswith("cuda"):
+                    torch.cuda.synchronize()
+                start = time.perf_counter()
+                out[name] = fn(feats, region, messages)
+                if device.startswith("cuda"):
+                    torch.cuda.synchronize()
+                if k:
+                    runs.append(time.perf_counter() - start)
+            seconds[name] = float(np.median(runs))
+    largest = int(torch.bincount(region).max())
+    return {**seconds, "equal": bool(torch.allclose(out["batched"], out["loop"], atol=1e-5)), "largest": largest}
+
+
+def he(args: argparse.Namespace) -> None:
+    cases = [("tiny: 80x60 matched pixels, 40 regions, c 32", 4800, 40, 32), ("tiny: 3000 points, 12 regions, c 32", 3000, 12, 32),
+             ("paper: 320x240 matched pixels, 50 regions, c 128", 76800, 50, 128), ("paper: 30000 points, 60 regions, c 128", 30000, 60, 128)]  # fmt: skip
+    context = multiprocessing.get_context("spawn")
+    rows = []
+    for label, tokens, regions, dim in cases:
+        with context.Pool(1) as pool:
+            r = pool.apply(he_case, ((tokens, regions, dim, args.device, args.repeats, args.threads),))
+        rows.append([label, r["largest"], 1000 * r["batched"], 1000 * r["loop"], r["loop"] / r["batched"], r["equal"]])
+    print(f"device {args.device}, {args.threads or 'default'} torch threads, medians of {args.repeats}")
+    print(tabulate(rows, ["case", "largest region", "batched ms", "loop ms", "loop / batched", "equal"], floatfmt=".1f"))
+
+
+def mp_case(args: tuple) -> dict:
+    """MP-mining at M = N = size: inference and one training step, time and peak memory rise."""
+    size, attention, train, device, repeats, threads = args
+    import torch
+    import torch.nn.functional as F
+
+    from i2pbench.methods.hgi2p.graph import affinities
+    from i2pbench.methods.hgi2p.mp_mining import MPMining
+
+    _threads(threads)
+    torch.manual_seed(0)
+    mining = MPMining(("E1", "E2", "E3"), 32, 4, attention, 1 << 22).to(device)
+    v2d = F.normalize(torch.randn(size, 128, device=device), dim=1).requires_grad_(train)
+    v3d = F.normalize(torch.randn(size, 128, device=device), dim=1)
+    mask = (torch.rand(size, size, device=device) > 0.5).float()
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats()
+    before = peak_mb(device)
+    runs = []
+    for k in range(repeats + 1):
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        with torch.set_grad_enabled(train):
+            edges = mining(affinities(v2d, v3d, None, None, mask, 1.6, 0.016, positions=False), mask)
+            if train:
+                edges.square().sum().backward()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        if k:
+            runs.append(time.perf_counter() - start)
+    return {"ms": 1000 * float(np.median(runs)), "mb": peak_mb(device) - (0.0 if device.startswith("cuda") else before)}
+
+
+def mp(args: argparse.Namespace) -> None:
+    context = multiprocessing.get_context("spawn")
+    rows = []
+    for size in (32, 64, 128):
+        for attention in ("full", "axial"):
+            row = [size, size * size, attention]
+            for train in (False, True):
+                with context.Pool(1) as pool:
+                    r = pool.apply(mp_case, ((size, attention, train, args.device, args.repeats, args.threads),))
+                row += [r["ms"], r["mb"]]
+            rows.append(row)
+    print(f"device {args.device}, {args.threads or 'default'} torch threads, medians of {args.repeats}; peak MB: rise of the peak RSS (CPU) or peak allocated (CUDA)")
+    print(tabulate(rows, ["M = N", "pair tokens", "attention", "inference ms", "inference peak MB", "train step ms", "train step peak MB"], floatfmt=".1f"))
+
+
+def demo(args: argparse.Namespace) -> None:
+    """IR / RR of a demo RUN's rows and hgi2p's edge precision on its test samples."""
+    from i2pbench.config import from_mapping
+    from i2pbench.jobs import prior_for
+    from i2pbench.method import SampleView, view_fields
+    from i2pbench.methods.hgi2p import HgI2P, HgI2PConfig
+    from i2pbench.methods.hgi2p.edges import edge_precision
+    from i2pbench.protocol import load_protocol
+    from i2pbench.reader import SampleReader
+
+    _threads(args.threads)
+    run = Path(args.run)
+    summary = json.loads((run / "summary.json").read_text())
+    config = json.loads((run / "config.json").read_text())
+    rows = []
+    for label, entry in summary["methods"].items():
+        overall = next(iter(entry["cells"].values()))["overall"]
+        rows.append([label, overall.get("IR"), overall.get("RR"), overall.get("FMR"), overall.get("n_corr")])
+    print(tabulate(rows, ["row", "IR", "RR", "FMR", "correspondences"], floatfmt=".3f"))
+    described = config["run"]["methods"]["hgi2p"]
+    method = HgI2P(from_mapping(HgI2PConfig, described["config"], "hgi2p row"))
+    model_dir = next(p for p in (run / "models" / "hgi2p").iterdir() if (p / "model.safetensors").is_file())
+    method.load(model_dir)
+    protocol = load_protocol(config["run"]["protocol"]["name"])
+    level = protocol.prior.main
+    per_scene: dict[str, list[float]] = {}
+    for sample in SampleReader(config["data"], splits=["test"]):
+        _, edges = method.predict_with_edges(SampleView(view_fields(sample, {"segments"})), prior_for(sample, level, protocol.prior.seed))
+        per_scene.setdefault(sample.scene, []).append(edge_precision(edges, sample.edges))
+    means = {scene: float(np.nanmean(v)) for scene, v in per_scene.items()}
+    print(f"hgi2p edge precision (edge_threshold {method.config.edge_threshold}): " + ", ".join(f"{s} {v:.3f}" for s, v in means.items()) + f"; mean over scenes {np.mean(list(means.values())):.3f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("what", choices=("latency", "he", "mp", "demo"))
+    parser.add_argument("run", nargs="?", help="demo: the RUN folder")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
+    parser.add_argument("--paper", action="store_true", help="latency: also the paper preset (meant for a GPU)")
+    args = parser.parse_args()
+    {"latency": latency, "he": he, "mp": mp, "demo": demo}[args.what](args)
+
+
+if __name__ == "__main__":
+    main()
