@@ -1,7 +1,8 @@
 """Benchmark of the `hgi2p` method against `matr` (untrained weights unless said: the cost does not depend on them).
 
 Subcommands (each case in its own spawned process, medians over the repeats after one warm-up):
-- `latency`: per-stage milliseconds of matr, hgi2p-noprune and hgi2p on synthetic rooms with slic segments,
+- `latency`: per-stage milliseconds of matr, hgi2p-noprune and hgi2p (HC-pruning's region pose by P3P
+  RANSAC as the demo, or by OpenCV's USAC), with one set of weights, on synthetic rooms with slic segments,
   for the `tiny` preset at 160x120 / 6e3 points and at 640x480 / 3e4 points, and `--paper` for the paper
   preset at 640x480 / 3e4 points (meant for a GPU); the graph's share: (MP-mining + HE-adapting +
   HC-pruning) / matr's total, with and without the query image's segmentation.
@@ -40,7 +41,7 @@ PAPER_CASE = ("paper", 640, 480, 30000)
 
 def make_data(root: Path, width: int, height: int, points: int) -> Path:
     """One synthetic room (8 frames, 4-frame fragments) prepared at width x height with slic segments."""
-    from i2pbench.convert import PrepareConfig, get_converter
+    from i2pbench.convert import CONVERTERS, PrepareConfig
     from i2pbench.convert.pipeline import prepare
     from i2pbench.segment import annotator_factory
     from i2pbench.synth import synthesize
@@ -50,7 +51,7 @@ def make_data(root: Path, width: int, height: int, points: int) -> Path:
         synthesize(raw, "7scenes", scenes=1, frames=8, seed=0)
     out = root / f"data_{width}x{height}_{points}"
     config = PrepareConfig(fragment_frames=4, stride=2, width=width, height=height, voxel=0.01, max_points=points, segmenter="slic")
-    prepare(get_converter("7scenes")(raw), out, config, None, progress=False, annotator=annotator_factory("slic"))
+    prepare(CONVERTERS.get("7scenes")(raw), out, config, None, progress=False, annotator=annotator_factory("slic"))
     return out
 
 
@@ -84,15 +85,20 @@ def latency_case(args: tuple) -> dict:
 
     _threads(threads)
     samples = list(SampleReader(data))
+    hg = {"preset": preset, "fine_threshold": 0.0, "prior_noise_deg": 5.0, "prior_noise_m": 0.1}
     rows = {
         "matr": Matr(MatrConfig(preset=preset, fine_threshold=0.0)),
-        "hgi2p-noprune": HgI2P(HgI2PConfig(preset=preset, fine_threshold=0.0, pruning=False, prior_noise_deg=5.0, prior_noise_m=0.1)),
-        "hgi2p": HgI2P(HgI2PConfig(preset=preset, fine_threshold=0.0, prior_noise_deg=5.0, prior_noise_m=0.1)),
+        "hgi2p-noprune": HgI2P(HgI2PConfig(**hg, pruning=False)),
+        "hgi2p": HgI2P(HgI2PConfig(**hg)),
+        "hgi2p (usac)": HgI2P(HgI2PConfig(**hg, pnp_solver="usac")),
     }
     torch.manual_seed(0)
-    for method in rows.values():
+    graph = rows["hgi2p"].recipe.model(rows["hgi2p"].config).to(device).eval()
+    state = graph.state_dict()
+    for label, method in rows.items():  # one set of weights: matr's are the MATR part of hgi2p's
         method.device = device
         method.model = method.recipe.model(method.config).to(device).eval()
+        method.model.load_state_dict({k: v for k, v in state.items() if k in method.model.state_dict()})
     out = {}
     for label, method in rows.items():
         times: dict[str, list[float]] = {}
@@ -119,7 +125,7 @@ def latency(args: argparse.Namespace) -> None:
             with context.Pool(1) as pool:
                 r = pool.apply(latency_case, ((preset, data, args.device, args.repeats, args.threads),))
             matr_total = sum(r["matr"].values())
-            for label in ("matr", "hgi2p-noprune", "hgi2p"):
+            for label in ("matr", "hgi2p-noprune", "hgi2p", "hgi2p (usac)"):
                 st = r[label]
                 own = sum(v for k, v in st.items() if k != "segmentation")
                 graph = sum(st.get(k, 0.0) for k in GRAPH_STAGES)

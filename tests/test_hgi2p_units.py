@@ -52,7 +52,7 @@ def test_training_key_ignores_exactly_the_inference_only_fields():
     base = HgI2PConfig()
     inference = {f.name for f in dataclasses.fields(HgI2PConfig) if f.metadata.get("inference_only")}
     ours = {"segmenter", "edge_threshold", "pruning", "criterion_1", "criterion_2", "delta_rej", "tau_rej", "tau_rej_keep", "tau_rej_fixed",
-            "pnp_iterations", "pnp_reprojection_px", "fallback_rotation_deg", "fallback_translation_m"}  # fmt: skip
+            "pnp_solver", "pnp_iterations", "pnp_reprojection_px", "fallback_rotation_deg", "fallback_translation_m"}  # fmt: skip
     assert ours <= inference and not inference & set(training_key_fields(base))
     noprune = dataclasses.replace(base, pruning=False, criterion_2=False, delta_rej=5.0, tau_rej="fixed", segmenter="")
     assert training_key(noprune) == training_key(base)
@@ -229,6 +229,8 @@ def test_hc_pruning_keeps_the_inliers_by_either_criterion():
     config = HgI2PConfig()
     out = prune(pixels, points, px_region, pt_region, edges, c2d, c3d, K, prior, config, seed=0)
     assert not out.fallback and np.abs(out.pose - T).max() < 1e-3  # the region pose recovers T from the centres
+    usac = prune(pixels, points, px_region, pt_region, edges, c2d, c3d, K, prior, dataclasses.replace(config, pnp_solver="usac"), seed=0)
+    assert np.abs(usac.pose - T).max() < 1e-3 and (usac.keep == out.keep).all()
     inlier = np.arange(100) < 60
     assert out.criterion_1[inlier].all() and not out.criterion_1[~inlier].any()
     assert out.criterion_2.sum() == math.ceil(0.85 * 100)  # top-k keeps 85 %

@@ -10,18 +10,24 @@ from torch import Tensor, nn
 
 
 def chunked_attention(q: Tensor, k: Tensor, v: Tensor, budget: int, key_mask: Tensor | None = None) -> Tensor:
-    """softmax(q k^T / sqrt(d)) v for q (..., Lq, d), k and v (..., Lk, d); `key_mask` (..., Lk) True
-    for the keys that take part (each query needs one). Queries go in chunks of at most
-    budget / (batch * Lk) (at least one)."""
-    lq, lk = q.shape[-2], k.shape[-2]
+    """softmax(q k^T / sqrt(d)) v for q (..., Lq, d), k and v (..., Lk, d) with the same leading dims;
+    `key_mask` (..., Lk) True for the keys that take part (each query needs one). Queries go in chunks of
+    at most budget / (batch * Lk) (at least one). The attention always runs on 4-D (batch, heads, L, d)
+    tensors: on the CPU only those reach the fused (flash) kernel; 2-D and 3-D ones take the slower
+    math path, which materialises the scores."""
+    lead, lq, lk = q.shape[:-2], q.shape[-2], k.shape[-2]
     if lq == 0 or lk == 0:
         return q.new_zeros((*q.shape[:-1], v.shape[-1]))
-    batch = q[..., 0, 0].numel()
-    step = max(1, budget // max(1, batch * lk))
+    if q.dim() != 4:
+        q, k, v = (x.reshape(-1, 1, *x.shape[-2:]) for x in (q, k, v))
+        key_mask = None if key_mask is None else key_mask.reshape(-1, 1, lk)
+    step = max(1, budget // max(1, q.shape[0] * q.shape[1] * lk))
     mask = None if key_mask is None else key_mask[..., None, :]
     if step >= lq:
-        return F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
-    return torch.cat([F.scaled_dot_product_attention(q[..., s : s + step, :], k, v, attn_mask=mask) for s in range(0, lq, step)], -2)
+        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+    else:
+        out = torch.cat([F.scaled_dot_product_attention(q[..., s : s + step, :], k, v, attn_mask=mask) for s in range(0, lq, step)], -2)
+    return out.reshape(*lead, lq, v.shape[-1])
 
 
 class MultiHeadAttention(nn.Module):

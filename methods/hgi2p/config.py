@@ -65,6 +65,7 @@ class HgI2PConfig(MatrConfig):
     tau_rej: Literal["top-k", "fixed"] = _inference("top-k")
     tau_rej_keep: float = _inference(0.85)  # top-k: the share of correspondences kept by criterion II
     tau_rej_fixed: float = _inference(0.98)  # fixed: the cosine threshold of criterion II
+    pnp_solver: Literal["p3p", "usac"] = _inference("p3p")  # region pose: P3P RANSAC (the demo's) or OpenCV's USAC (MAGSAC++)
     pnp_iterations: int = _inference(5000)  # PnP-RANSAC on region centres (the demo's P3P, 5000, 5 px)
     pnp_reprojection_px: float = _inference(5.0)
     fallback_rotation_deg: float = _inference(20.0)  # a region pose farther from the prior is replaced by the prior

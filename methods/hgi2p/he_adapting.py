@@ -8,10 +8,10 @@ Step 2, interaction: inside each region, the tokens H = [F, m] (a pixel's or poi
 region's message, 2c wide) go through single-head self-attention with W^Q, W^K, W^V in R^{2c x c};
 G = (1 - beta) F + beta * Attention. Pixels and points outside every region keep F.
 
-Batching: tokens are sorted by region; the regions of one size class (token counts in (2^(k-1), 2^k])
-go into one padded (R_k, L_k, 2c) tensor with a key mask and one chunked `scaled_dot_product_attention`
-(`attention`), so padding costs at most 4x the exact scores and the Python loop runs over the few size
-classes, never over regions. `loop` is the demo's per-region loop, the reference the batched form is
+Batching: tokens are sorted by region; the regions of one size class (token counts within a factor of
+sqrt(2): two classes per octave) go into one padded (R_k, L_k, 2c) tensor with a key mask and one
+chunked `scaled_dot_product_attention` (`attention`), so padding costs at most 2x the exact scores and
+the Python loop runs over the size classes (about 2 log2 of the largest region), never over regions. `loop` is the demo's per-region loop, the reference the batched form is
 tested and timed against.
 """
 
@@ -55,13 +55,13 @@ class RegionSelfAttention(nn.Module):
 
     def forward(self, features: Tensor, region: Tensor, messages: Tensor) -> Tensor:
         """G for features (K, c) with regions (K,) (-1 = none) and region messages (R, c), batched: the
-        regions of each size class (token counts within a factor of 2) in one padded attention."""
+        regions of each size class (token counts within a factor of sqrt(2)) in one padded attention."""
         order, owner, slot, counts = by_region(region, len(messages))
         if len(order) == 0:
             return features
         tokens = torch.cat([features[order], messages[owner]], 1)
         attended = tokens.new_empty((len(order), features.shape[1]))
-        size_class = torch.ceil(torch.log2(counts.clamp(min=1).to(torch.float32))).long()
+        size_class = torch.ceil(2 * torch.log2(counts.clamp(min=1).to(torch.float32))).long()
         for cls in torch.unique(size_class[counts > 0]).tolist():
             members = torch.nonzero((size_class == cls) & (counts > 0)).squeeze(1)
             local = torch.full_like(counts, -1)

@@ -1,8 +1,8 @@
 """HC-pruning (Sec. 4.4 and Appendix B; no learning): correspondences kept by graph-aware projection
 consistency.
 
-1. Region pose T~: PnP-RANSAC (P3P, `pnp_iterations`, `pnp_reprojection_px`, seeded) on the centres
-   of the edge-linked region pairs, linked = row-normalised E^ >= `edge_threshold`. It falls back to the
+1. Region pose T~: PnP-RANSAC (`pnp_solver`: P3P as the demo, or OpenCV's USAC; `pnp_iterations`,
+   `pnp_reprojection_px`, seeded) on the centres of the edge-linked region pairs, linked = row-normalised E^ >= `edge_threshold`. It falls back to the
    prior when there are fewer than 4 links, RANSAC fails, or T~ is farther from the prior than
    `fallback_rotation_deg` / `fallback_translation_m` (the demo's rule).
 2. Criterion I: the pixel's 2D region and the point's 3D region are linked AND the reprojection error
@@ -44,7 +44,8 @@ def region_pose(links: np.ndarray, centres_2d: np.ndarray, centres_3d: np.ndarra
     rows, cols = np.nonzero(links)
     if len(rows) < 4:
         return prior, True
-    setting = PoseConfig(iterations=config.pnp_iterations, reprojection_px=config.pnp_reprojection_px)
+    solver = "reference" if config.pnp_solver == "p3p" else "fast"
+    setting = PoseConfig(setting=solver, iterations=config.pnp_iterations, reprojection_px=config.pnp_reprojection_px)
     found = estimate_pose(centres_2d[rows], centres_3d[cols], K, config=setting, seed=seed)
     if not found.success:
         return prior, True

@@ -69,10 +69,9 @@ def _compact(values: np.ndarray, kept: np.ndarray) -> np.ndarray:
 def _region_means(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     """(n, D) mean of `values` (K, D) over the rows of each index 0..n-1 (index -1 rows ignored)."""
     keep = index >= 0
-    sums = np.zeros((n, values.shape[1]))
-    np.add.at(sums, index[keep], values[keep])
     counts = np.bincount(index[keep], minlength=n)
-    return sums / np.maximum(counts, 1)[:, None]
+    sums = np.stack([np.bincount(index[keep], weights=values[keep, d], minlength=n) for d in range(values.shape[1])], 1)
+    return sums.reshape(n, values.shape[1]) / np.maximum(counts, 1)[:, None]
 
 
 def _nearest_member(index: np.ndarray, coords: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -92,12 +91,13 @@ def image_regions(seg2d: np.ndarray, model_size: tuple[int, int], limit: int) ->
     width, height = model_size
     small = resize_labels(seg2d, (height, width)).reshape(-1).astype(np.int64)
     present = np.unique(small[small > 0])
-    area = np.bincount(seg2d.reshape(-1).astype(np.int64), minlength=int(seg2d.max()) + 1)
+    labels = seg2d.reshape(-1).astype(np.int64)
+    h, w = seg2d.shape
+    flat = np.arange(h * w)
+    area = np.bincount(labels)
     ids = _largest(present, area[present], limit)
     pixel_region = _compact(small, ids)
-    v, u = np.nonzero(seg2d > 0)
-    stored = _compact(seg2d[v, u].astype(np.int64), ids)
-    centres = _region_means(stored, np.stack([u, v], 1).astype(np.float64), len(ids))
+    centres = np.stack([np.bincount(labels, weights=flat % w)[ids], np.bincount(labels, weights=flat // w)[ids]], 1) / area[ids][:, None]
     grid = np.stack(np.meshgrid(np.arange(width), np.arange(height)), -1).reshape(-1, 2).astype(np.float64)
     model_means = _region_means(pixel_region, grid, len(ids))
     return ids, pixel_region, centres.astype(np.float32), _nearest_member(pixel_region, grid, model_means)
