@@ -46,28 +46,23 @@ def is_sweep(paper: PaperTable) -> bool:
     return len(_keys(paper.rows)) == 1 and all(len(r.settings) == 1 and not r.switches and not isinstance(next(iter(r.settings.values())), str) for r in paper.rows)
 
 
+def _described(run: RunData, label: str) -> dict[str, Any] | None:
+    """The `paper_setup` of a method row's method (None: the method has none or is unknown here)."""
+    entry = run.summary.get("methods", {}).get(label, {})
+    try:
+        return getattr(METHODS.get(entry.get("method", label)), "paper_setup", None)
+    except PluginError:
+        return None
+
+
 def setups(run: RunData) -> dict[str, dict[str, Any]]:
     """Per method row whose method has a `paper_setup`: the value of every paper key its config holds."""
     out = {}
     for label, entry in run.summary.get("methods", {}).items():
-        try:
-            described = getattr(METHODS.get(entry.get("method", label)), "paper_setup", None)
-        except PluginError:
-            continue
-        config = entry.get("config") or {}
+        described, config = _described(run, label), entry.get("config") or {}
         if described:
             out[label] = {key: value(config) for key, (fields, value) in described.items() if all(f in config for f in fields)}
     return out
-
-
-def _fields(run: RunData, label: str, keys: list[str]) -> set[str] | None:
-    """The config fields behind `keys` for the method of `label` (None when it has no paper_setup)."""
-    entry = run.summary.get("methods", {}).get(label, {})
-    try:
-        described = getattr(METHODS.get(entry.get("method", label)), "paper_setup", None)
-    except PluginError:
-        return None
-    return None if not described else {f for k in keys if k in described for f in described[k][0]}
 
 
 def members(run: RunData, rows: list[PublishedRow]) -> list[str]:
@@ -83,7 +78,8 @@ def members(run: RunData, rows: list[PublishedRow]) -> list[str]:
             continue
         config = entries.get(label, {}).get("config") or {}
         for base in bases:
-            fields = _fields(run, base, keys)
+            described = _described(run, base)
+            fields = {f for k in keys if k in described for f in described[k][0]} if described else set()
             other = entries.get(base, {})
             if fields and config and entries.get(label, {}).get("method") == other.get("method"):
                 differ = {k for k in set(config) | set(other.get("config", {})) if config.get(k) != other["config"].get(k)}
@@ -109,7 +105,7 @@ def _agrees(setup: dict[str, Any], printed: PublishedRow) -> bool:
     return all(k in setup and (setup[k] == v if not isinstance(v, float) else math.isclose(float(setup[k]), v)) for k, v in wanted.items())
 
 
-def _scope(run: RunData, stats: SceneStats, rows: list[PublishedRow]) -> tuple[str | None, str | None, str]:
+def _scope(run: RunData, rows: list[PublishedRow]) -> tuple[str | None, str | None, str]:
     """(cell for `SceneStats.block` (None = pooled), dataset, corner text) of the table's rows."""
     cell, dataset = rows[0].cell, rows[0].dataset
     if not cell and not dataset:
@@ -126,7 +122,7 @@ def switch_table(run: RunData, stats: SceneStats, paper: PaperTable) -> Table:
     """Tables 7, 9 and 12 (module docstring)."""
     rows, keys = paper.rows, _keys(paper.rows)
     metrics = list(dict.fromkeys(reference.suite_metric(r) for r in rows))
-    cell, dataset, corner = _scope(run, stats, rows)
+    cell, dataset, corner = _scope(run, rows)
     columns = [Column(METRIC_LABELS.get(m, _metric_label(m)), m, AVG) for m in metrics]
     known = setups(run)
     measured = []
@@ -154,7 +150,7 @@ def sweep_table(run: RunData, stats: SceneStats, paper: PaperTable) -> Table:
     [key] = _keys(rows)
     values = list(dict.fromkeys(next(iter(r.settings.values())) for r in rows))
     metrics = list(dict.fromkeys(reference.suite_metric(r) for r in rows))
-    cell, dataset, corner = _scope(run, stats, rows)
+    cell, dataset, corner = _scope(run, rows)
     known = setups(run)
     shown = members(run, rows)
     by_value = {}

@@ -54,12 +54,12 @@ def test_every_printed_ablation_setup_has_a_variant():
     through PAPER_SETUP); a row the printed one `matches` realises it."""
     specs = {s.label: s.config for s in resolve_methods(_labels(), ABLATION, {}) if s.name == "hgi2p"}
     setups = {label: {k: value(c) for k, (_, value) in PAPER_SETUP.items()} for label, c in specs.items()}
-    for row in ABLATION.published:
-        wanted = {**row.switches, **row.settings}
+    for printed in ABLATION.published:
+        wanted = {**printed.switches, **printed.settings}
         if not wanted or "prompt" in wanted:
             continue
         hits = [label for label, s in setups.items() if all(s[k] == v for k, v in wanted.items())]
-        assert row.matches in hits if row.matches else hits, row.describe()
+        assert printed.matches in hits if printed.matches else hits, printed.describe()
 
 
 def _write(tmp_path, labels, irs, stages=None, protocol=ABLATION, device=None):
