@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 STAMP = "demo.json"
-DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr")
+DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr", "hgi2p")
 
 
 @dataclass(frozen=True)

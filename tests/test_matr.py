@@ -3,7 +3,7 @@ training (shared by the tests through a session fixture), checkpoints and resume
 predict may read, and a trained model against the untrained one and against the prior.
 
 The quality tests (IR, RR on the held-out sequence) use the reference tiny model shipped in
-tests/data/matr_tiny: the same code and data, trained for 250 epochs (about 2250 steps, ~10 minutes)
+tests/data/matr_tiny: the same code and data, trained for 120 epochs (2520 steps, ~10 minutes)
 by `python -m i2pbench.methods.matr.reference tests/data/matr_tiny`, longer than a test can train."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from safetensors.torch import load_file
 from torch.utils.data import DataLoader
 
 from i2pbench.config import from_mapping
-from i2pbench.geometry import perturb_pose, seed_for
+from i2pbench.geometry import invert, perturb_pose, seed_for, transform
 from i2pbench.method import FitConfig, LeakError, SampleView, view_fields
 from i2pbench.methods.matr import Matr, MatrConfig
 from i2pbench.methods.matr import train as train_module
@@ -339,6 +339,19 @@ def test_predict_reads_only_the_image_points_colours_and_prior(trained, test_sam
     assert not np.array_equal(reference.points, elsewhere.points)
     with pytest.raises(LeakError):
         _ = SampleView(view_fields(s, set())).T_cam_from_cloud
+
+
+def test_the_cloud_frame_carries_no_information(reference, test_samples):
+    """The cloud moved by a rigid G and the prior by G^-1 (the same camera): the same pixels, their
+    points moved by G; the stored frame of a cloud says nothing the prior does not."""
+    s = test_samples[1]
+    G = perturb_pose(np.eye(4), 40.0, 3.0, np.random.default_rng(3))
+    moved = replace(s, points=transform(G, s.points).astype(np.float32))
+    a = reference.predict(SampleView(view_fields(s, set())), prior_of(s))
+    b = reference.predict(SampleView(view_fields(moved, set())), prior_of(s) @ invert(G))
+    assert len(a.pixels) > 100
+    np.testing.assert_array_equal(a.pixels, b.pixels)
+    np.testing.assert_allclose(b.points, transform(G, a.points), atol=1e-4)
 
 
 def test_prediction_format(trained, test_samples):
