@@ -233,36 +233,14 @@ def mp(args: argparse.Namespace) -> None:
 
 
 def demo(args: argparse.Namespace) -> None:
-    """IR / RR of a demo RUN's rows and hgi2p's edge precision on its test samples."""
-    from i2pbench.config import from_mapping
-    from i2pbench.jobs import prior_for
-    from i2pbench.method import SampleView, view_fields
-    from i2pbench.methods.hgi2p import HgI2P, HgI2PConfig
-    from i2pbench.methods.hgi2p.edges import edge_precision
-    from i2pbench.protocol import load_protocol
-    from i2pbench.reader import SampleReader
-
-    _threads(args.threads)
+    """IR, RR, FMR, correspondences and edge precision of every row of a demo RUN's main cell (its summary)."""
     run = Path(args.run)
     summary = json.loads((run / "summary.json").read_text())
-    config = json.loads((run / "config.json").read_text())
     rows = []
     for label, entry in summary["methods"].items():
         overall = next(iter(entry["cells"].values()))["overall"]
-        rows.append([label, overall.get("IR"), overall.get("RR"), overall.get("FMR"), overall.get("n_corr")])
-    print(tabulate(rows, ["row", "IR", "RR", "FMR", "correspondences"], floatfmt=".3f"))
-    described = config["run"]["methods"]["hgi2p"]
-    method = HgI2P(from_mapping(HgI2PConfig, described["config"], "hgi2p row"))
-    model_dir = next(p for p in (run / "models" / "hgi2p").iterdir() if (p / "model.safetensors").is_file())
-    method.load(model_dir)
-    protocol = load_protocol(config["run"]["protocol"]["name"])
-    level = protocol.prior.main
-    per_scene: dict[str, list[float]] = {}
-    for sample in SampleReader(config["data"], splits=["test"]):
-        _, edges = method.predict_with_edges(SampleView(view_fields(sample, {"segments"})), prior_for(sample, level, protocol.prior.seed))
-        per_scene.setdefault(sample.scene, []).append(edge_precision(edges, sample.edges))
-    means = {scene: float(np.nanmean(v)) for scene, v in per_scene.items()}
-    print(f"hgi2p edge precision (edge_threshold {method.config.edge_threshold}): " + ", ".join(f"{s} {v:.3f}" for s, v in means.items()) + f"; mean over scenes {np.mean(list(means.values())):.3f}")
+        rows.append([label, overall.get("IR"), overall.get("RR"), overall.get("FMR"), overall.get("n_corr"), overall.get("edge_precision")])
+    print(tabulate(rows, ["row", "IR", "RR", "FMR", "correspondences", "edge precision"], floatfmt=".3f", missingval="-"))
 
 
 def main() -> None:

@@ -33,7 +33,7 @@ CASES = [  # label, preset, stored image width, height, cloud points
 
 def make_data(root: Path, width: int, height: int, points: int) -> Path:
     """One synthetic room (8 frames, one 4-frame fragment per image pair) prepared at width x height."""
-    from i2pbench.convert import PrepareConfig, get_converter
+    from i2pbench.convert import CONVERTERS, PrepareConfig
     from i2pbench.convert.pipeline import prepare
     from i2pbench.synth import synthesize
 
@@ -42,7 +42,7 @@ def make_data(root: Path, width: int, height: int, points: int) -> Path:
         synthesize(raw, "7scenes", scenes=1, frames=8, seed=0)
     out = root / f"data_{width}x{height}_{points}"
     config = PrepareConfig(fragment_frames=4, stride=2, width=width, height=height, voxel=0.01, max_points=points)
-    prepare(get_converter("7scenes")(raw), out, config, None, progress=False)
+    prepare(CONVERTERS.get("7scenes")(raw), out, config, None, progress=False)
     return out
 
 

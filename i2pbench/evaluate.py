@@ -27,6 +27,7 @@ from .config import check_choice, from_mapping
 from .errors import DataError
 from .geometry import is_rigid, seed_for
 from .metrics import (
+    edge_precision,
     euler_sum_error_deg,
     inlier_ratio_3d,
     inlier_ratio_depth_only,
@@ -52,9 +53,9 @@ STATUSES = {
 }
 RESULT_COLUMNS = [
     "sample_id", "dataset", "scene", "split", "IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "RMSE", "RRE", "RRE_euler", "RTE",
-    "n_corr", "IR_no_depth_share", "n_pnp_inliers", "pose_source", "status", "message", "rr_threshold", "runtime_s",
+    "n_corr", "IR_no_depth_share", "edge_precision", "n_pnp_inliers", "pose_source", "status", "message", "rr_threshold", "runtime_s",
 ]  # fmt: skip
-SCENE_MEAN_METRICS = ("IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "IR_no_depth_share")
+SCENE_MEAN_METRICS = ("IR", "IR_depth", "IR_px", "FMR", "FMR_px", "RR", "IR_no_depth_share", "edge_precision")
 # The metric variants (EvalConfig fields) and what each value means; the first value of each is MATR's,
 # except RTE's: MATR's ||t_gt - t_est|| is measured where its clouds lie (a fragment in a camera near the
 # image's); the suite stores clouds in world or random frames, where the same formula adds a lever arm.
@@ -193,7 +194,7 @@ def _base_row(sample: Sample, config: EvalConfig, method: str | None) -> dict[st
     return {
         "sample_id": sample.sample_id, "dataset": sample.dataset, "scene": sample.scene, "split": sample.split,
         "IR": nan, "IR_depth": nan, "IR_px": nan, "FMR": nan, "FMR_px": nan, "RR": 0.0, "RMSE": nan, "RRE": nan,
-        "RRE_euler": nan, "RTE": nan, "n_corr": 0, "IR_no_depth_share": nan, "n_pnp_inliers": -1, "pose_source": "none",
+        "RRE_euler": nan, "RTE": nan, "n_corr": 0, "IR_no_depth_share": nan, "edge_precision": nan, "n_pnp_inliers": -1, "pose_source": "none",
         "status": "", "message": "", "rr_threshold": config.rr_threshold_for(sample.dataset, method), "runtime_s": nan,
     }  # fmt: skip
 
@@ -253,6 +254,8 @@ def score_sample(sample: Sample, prediction: Prediction | None, config: EvalConf
         return row
     pixels, points = prediction.pixels.astype(np.float64), prediction.points.astype(np.float64)
     row["n_corr"] = len(pixels)
+    if prediction.edges is not None and sample.edges is not None:
+        row["edge_precision"] = edge_precision(prediction.edges, sample.edges)
     if len(pixels):
         _correspondence_metrics(row, sample, pixels, points, config)
     elif prediction.T_cam_from_cloud is None:
@@ -338,6 +341,7 @@ def definitions(config: EvalConfig) -> dict[str, str]:
         "IR": f"Inlier ratio (2D3D-MATR): each predicted pixel is lifted to 3D with the image's own GT depth at its nearest pixel, each predicted cloud point is moved into the camera by the GT pose; inlier if their distance < {config.ir_radius_m} m; the ratio is over ALL correspondences, so a pixel outside the image, without depth or with depth beyond {config.ir_depth_limit_m} m is an outlier. NaN for samples without depth.",
         "IR_depth": "Depth-only inlier ratio (not MATR's): as IR but over only the correspondences whose pixel is in the image with depth (any depth); the share left out is IR_no_depth_share.",
         "IR_px": f"Pixel inlier ratio: share of ALL correspondences whose pixel lies in the image and whose cloud point, projected with the GT pose, lands within {config.ir_px_radius} px of it (the IR of samples without depth, e.g. KITTI).",
+        "edge_precision": "Edge precision (Hg-I2P's MP-mining ablation): the share of a sample's predicted heterogeneous edges (Prediction.edges, in the sample's seg2d / seg3d ids) that are GT edges (IoU > 0 of the 2D segment and the 3D segment projected with the GT pose); NaN for a sample without predicted edges or GT edges (left out of means), averaged as IR.",
         "FMR": f"Feature matching recall: 1 if IR >= {config.fmr_threshold} (FMR_px: the same on IR_px).",
         "RMSE": "sqrt(mean over ALL cloud points p of ||T_gt p - T_est p||^2), metres (cloud_scale undone); block values average the pairs with a pose.",
         "RR": f"{_rr_definition(config)}; a failed registration (missing prediction, fewer than {config.min_correspondences} correspondences without a given pose, PnP failure, invalid pose) counts 0.",

@@ -141,3 +141,12 @@ def inlier_ratio_px(pixels, points, K, T_gt, radius_px: float, width: int, heigh
         return float("nan")
     _, _, inside = pixel_index(np.asarray(pixels, np.float64).reshape(-1, 2), width, height)
     return float(np.mean(inside & (reprojection_errors(pixels, points, K, T_gt) < radius_px)))
+
+
+def edge_precision(predicted: np.ndarray, truth: np.ndarray) -> float:
+    """Edge precision: the share of the `predicted` (seg2d id i, seg3d id j) pairs that are among the GT
+    edges `truth` with IoU > 0 (structured EDGE_DTYPE arrays); NaN without a predicted edge."""
+    if len(predicted) == 0:
+        return float("nan")
+    true = {(int(i), int(j)) for i, j, iou in zip(truth["i"], truth["j"], truth["iou"]) if iou > 0}
+    return float(np.mean([(int(i), int(j)) in true for i, j in zip(predicted["i"], predicted["j"])]))

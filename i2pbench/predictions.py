@@ -26,8 +26,9 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from .errors import PredictionsError
-from .arrow_codec import fixed_list, nested_list, split_fixed, split_list
-from .format import METADATA_KEY
+from .arrow_codec import fixed_list, nested_list, split_fixed, split_list, split_struct_list
+from .format import EDGE_TYPE, METADATA_KEY
+from .sample import EDGE_DTYPE
 
 PREDICTIONS_FORMAT_VERSION = 1
 
@@ -42,6 +43,7 @@ PREDICTIONS_SCHEMA = pa.schema(
         ("timings", pa.string()),
         ("status", pa.string()),
         ("message", pa.string()),
+        ("edges", pa.list_(EDGE_TYPE)),
     ]
 )
 # Why a sample has no answer (a failed registration when scored).
@@ -62,6 +64,8 @@ class Prediction:
     2D-3D correspondences, `scores` (N,) their confidences; `T_cam_from_cloud` is the method's own pose,
     or None to let the scorer estimate it from the correspondences. `runtime_s`, when set, replaces the
     runner's wall-clock measure of the method; `timings` maps the method's own stages to seconds.
+    `edges` (structured `EDGE_DTYPE`: seg2d id i, seg3d id j, score iou), when set, are the method's
+    predicted heterogeneous edges in the sample's segment ids (scored as edge precision).
     Shapes are checked, never reinterpreted: pixels must be (N, 2), points (N, 3) (an empty array of any
     shape means no correspondences), scores (N,), the pose 4x4; values finite, times >= 0.
     """
@@ -75,6 +79,7 @@ class Prediction:
     timings: dict[str, float] = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
+    edges: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.pixels = _shaped(self.pixels, 2, np.float32, self.sample_id, "pixels")
@@ -89,6 +94,8 @@ class Prediction:
             if self.T_cam_from_cloud.shape not in ((4, 4), (16,)):
                 raise PredictionsError(f"sample {self.sample_id}: T_cam_from_cloud has shape {self.T_cam_from_cloud.shape}, expected (4, 4)")
             self.T_cam_from_cloud = self.T_cam_from_cloud.reshape(4, 4)
+        if self.edges is not None:
+            self.edges = _edge_array(self.edges, self.sample_id)
         if self.status not in ANSWER_STATUSES:
             raise PredictionsError(f"sample {self.sample_id}: status {self.status!r} is not one of {sorted(ANSWER_STATUSES)}")
         check_prediction(self)
@@ -102,6 +109,19 @@ def _shaped(values, width: int, dtype, sample_id: str, name: str) -> np.ndarray:
     if array.ndim != 2 or array.shape[1] != width:
         raise PredictionsError(f"sample {sample_id}: {name} have shape {array.shape}, expected (N, {width})")
     return array
+
+
+def _edge_array(values, sample_id: str) -> np.ndarray:
+    """`values` as a 1-D `EDGE_DTYPE` array (fields i, j, iou) with finite scores."""
+    array = np.asarray(values)
+    if array.ndim != 1 or array.dtype.names is None or not {"i", "j", "iou"} <= set(array.dtype.names):
+        raise PredictionsError(f"sample {sample_id}: edges must be a 1-D structured array with fields i, j, iou (i2pbench.sample.EDGE_DTYPE), got {array.dtype} of shape {array.shape}")
+    edges = np.empty(len(array), EDGE_DTYPE)
+    for name in EDGE_DTYPE.names:
+        edges[name] = array[name]
+    if not np.isfinite(edges["iou"]).all():
+        raise PredictionsError(f"sample {sample_id}: non-finite edge scores")
+    return edges
 
 
 def _check_seconds(value: float | None, what: str) -> None:
@@ -140,6 +160,7 @@ def predictions_table(predictions: Iterable[Prediction], metadata: dict[str, Any
         pa.array([json.dumps(p.timings, sort_keys=True) for p in preds], pa.string()),
         pa.array([p.status for p in preds], pa.string()),
         pa.array([p.message for p in preds], pa.string()),
+        nested_list([p.edges for p in preds], PREDICTIONS_SCHEMA.field("edges").type),
     ]
     meta = {"format_version": PREDICTIONS_FORMAT_VERSION, **(metadata or {})}
     schema = PREDICTIONS_SCHEMA.with_metadata({METADATA_KEY: json.dumps(meta, sort_keys=True, default=str).encode()})
@@ -240,6 +261,7 @@ def read_predictions(path: str | os.PathLike) -> dict[str, Prediction]:
             poses = [None if T is None else np.asarray(T, np.float64).reshape(4, 4) for T in column.to_pylist()]
         else:
             poses = list(split_fixed(column, (4, 4)))
+    edges = split_struct_list(table["edges"], EDGE_DTYPE) if "edges" in table.schema.names else [None] * n
     optional = {name: table[name].to_pylist() if name in table.schema.names else [None] * n for name in ("runtime_s", "timings", "status", "message")}
     out: dict[str, Prediction] = {}
     for k, sid in enumerate(ids):
@@ -251,7 +273,7 @@ def read_predictions(path: str | os.PathLike) -> dict[str, Prediction]:
             timings = json.loads(optional["timings"][k]) if optional["timings"][k] else {}
             if not isinstance(timings, dict):
                 raise PredictionsError(f"sample {sid}: timings is not a JSON object")
-            out[sid] = Prediction(sid, pixels[k], points[k], scores[k], poses[k], optional["runtime_s"][k], timings, optional["status"][k] or "ok", optional["message"][k] or "")
+            out[sid] = Prediction(sid, pixels[k], points[k], scores[k], poses[k], optional["runtime_s"][k], timings, optional["status"][k] or "ok", optional["message"][k] or "", edges[k])
         except json.JSONDecodeError as exc:
             raise PredictionsError(f"{path}: sample {sid}: timings is not JSON ({exc})") from None
         except PredictionsError as exc:

@@ -74,18 +74,20 @@ class DataIndex:
         return parameters_key({p.name: verified_sha256(p) for p in scene_files(scene_dir)})
 
     def has_segments(self, dataset: str, scene: str) -> bool:
-        """Whether every sample of a scene has seg2d and seg3d (from the parts' column statistics, no data read)."""
-        for part in self.parts[(dataset, scene)]:
-            meta = pq.ParquetFile(part).metadata
-            names = [meta.schema.column(k).path for k in range(meta.num_columns)]
-            for g in range(meta.num_row_groups):
-                group = meta.row_group(g)
-                for k, name in enumerate(names):
-                    if name.split(".")[0] in ("seg2d", "seg3d"):
-                        stats = group.column(k).statistics
-                        if stats is None or stats.null_count > 0:
-                            return False
-        return True
+        """Whether every sample of a scene has seg2d and every cloud seg3d: the null counts of those
+        columns in the scene's sample and cloud tables (read column by column; their Parquet statistics
+        cannot tell, binary and list columns carry none)."""
+        found = set()
+        for path in scene_files(self.root / dataset / scene):
+            table = pq.ParquetFile(path)
+            for name in SEGMENT_COLUMNS & set(table.schema_arrow.names):
+                if table.read(columns=[name]).column(name).null_count:
+                    return False
+                found.add(name)
+        return found == SEGMENT_COLUMNS
+
+
+SEGMENT_COLUMNS = frozenset({"seg2d", "seg3d"})
 
 
 INFERENCE_ONLY = "inference_only"  # dataclass field metadata key: the field does not change a trained model

@@ -32,8 +32,8 @@ METRIC_LABELS = {"edge_precision": "Precision"}
 EDGE_PRECISION = (
     "Precision (edge precision): per sample, the share of the predicted I2P edges (row-normalised E^ >= the "
     "method's edge_threshold, 0.1) that are GT edges (IoU > 0 of the 2D segment and the 3D segment projected "
-    "with the GT pose); the mean over a scene's samples, then over the scenes; N/A where the run's results "
-    "carry no edge precision (the predictions file cannot hold predicted edges yet)."
+    "with the GT pose; `i2pbench.metrics.edge_precision`); the mean over a scene's samples, then over the "
+    "scenes; N/A for a row whose method predicts no edges in the data's segment ids."
 )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -16,6 +17,7 @@ from i2pbench.evaluate import EvalConfig, results_frame, score_predictions, scor
 from i2pbench.summary import bootstrap_ci, summarize
 from i2pbench.geometry import backproject, invert, make_pose, perturb_pose, transform
 from i2pbench.predictions import Prediction, PredictionsError, read_predictions, write_predictions
+from i2pbench.sample import EDGE_DTYPE, edges_array
 from i2pbench.store import DatasetWriter
 from i2pbench.toy import toy_sample
 
@@ -58,6 +60,19 @@ def test_predictions_round_trip(tmp_path):
     assert back[b.sample_id].runtime_s == 0.25 and back[b.sample_id].scores is None
     meta = json.loads(pq.read_schema(path).metadata[b"i2pbench"])
     assert meta == {"format_version": 1, "method": "test"}
+    assert back[a.sample_id].edges is None
+
+
+def test_predicted_edges_round_trip_and_are_checked(tmp_path):
+    s = small(0)
+    edges = edges_array([3, 5], [7, 9], [0.25, 0.5])
+    path = write_predictions(tmp_path / "p.parquet", [replace(perfect(s), edges=edges)])
+    back = read_predictions(path)[s.sample_id].edges
+    assert back.dtype == EDGE_DTYPE and back.tolist() == edges.tolist()
+    with pytest.raises(PredictionsError, match="edges must be a 1-D structured array"):
+        Prediction(s.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), edges=np.zeros((2, 3)))
+    with pytest.raises(PredictionsError, match="non-finite edge scores"):
+        Prediction(s.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), edges=edges_array([1], [2], [np.nan]))
 
 
 def _write_raw(path, columns: dict, metadata=None):
@@ -157,6 +172,21 @@ def test_known_inlier_share_gives_that_ir_and_fmr():
     assert row["IR"] == pytest.approx(0.25) and row["FMR"] == 1.0 and row["IR_no_depth_share"] == 0.0
     assert row["FMR"] == 1.0
     assert score_sample(s, answer(s, pred.pixels, points), EvalConfig(fmr_threshold=0.3))["FMR"] == 0.0
+
+
+def test_edge_precision_against_the_gt_edges():
+    """3 predicted edges, 2 of them GT edges with IoU > 0 (one GT pair has IoU 0: no edge): 2/3; no
+    predicted edges or no GT edges: NaN, left out of the scene means."""
+    samples = [small(4), small(5, frame=1), small(6, frame=2)]
+    samples[0].edges = edges_array([1, 2, 4], [10, 11, 12], [0.4, 0.0, 0.2])
+    samples[1].edges, samples[2].edges = edges_array([1], [10], [0.3]), None
+    predicted = edges_array([1, 2, 4], [10, 11, 12], [0.9, 0.8, 0.7])
+    preds = {s.sample_id: replace(perfect(s), edges=predicted) for s in samples}
+    preds[samples[1].sample_id] = perfect(samples[1])  # predicts no edges
+    results = score_predictions(samples, preds, EvalConfig()).set_index("sample_id")
+    assert results.loc[samples[0].sample_id, "edge_precision"] == pytest.approx(2 / 3)
+    assert np.isnan(results.loc[samples[1].sample_id, "edge_precision"]) and np.isnan(results.loc[samples[2].sample_id, "edge_precision"])
+    assert summarize(results.reset_index(), EvalConfig())["overall"]["edge_precision"] == pytest.approx(2 / 3)
 
 
 def test_rescaled_cloud_is_scored_in_metres():
@@ -278,7 +308,7 @@ def _row(dataset, scene, k, RR, IR, RRE=np.nan, status="ok"):
     return {"sample_id": f"{dataset}/{scene}/s/{k}", "dataset": dataset, "scene": scene, "split": "test",
             "IR": IR, "IR_depth": IR, "IR_px": IR, "FMR": float(IR >= 0.1), "FMR_px": float(IR >= 0.1), "RR": RR,
             "RMSE": 0.01 if RR else 0.2, "RRE": RRE, "RRE_euler": 1.5 * RRE, "RTE": RRE / 100, "n_corr": 10, "IR_no_depth_share": 0.0,
-            "n_pnp_inliers": 5, "pose_source": "estimated", "status": status, "message": "",
+            "edge_precision": np.nan, "n_pnp_inliers": 5, "pose_source": "estimated", "status": status, "message": "",
             "rr_threshold": 0.05, "runtime_s": np.nan}
 
 

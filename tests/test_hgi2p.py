@@ -26,6 +26,7 @@ from i2pbench.methods.matr.reference import make_reference_data
 from i2pbench.protocol import load_protocol
 from i2pbench.reader import SampleReader
 from i2pbench.runner import run_benchmark
+from i2pbench.runplan import DataIndex
 
 FIT = FitConfig(protocol="test", cell="hgi2p", seed=0)
 NOISE = {"prior_noise_deg": 5.0, "prior_noise_m": 0.1}
@@ -282,9 +283,19 @@ def test_predict_segments_the_query_image_and_times_every_stage(trained, test_sa
     stages = {"preprocess", "backbones", "coarse_matching", "mp_mining", "he_adapting", "fine_matching", "hc_pruning"}
     assert set(p.timings) == stages | {"segmentation"} and set(q.timings) == stages and all(t > 0 for t in p.timings.values())
     assert _pairs(p) == _pairs(q)  # slic is deterministic: the query's segments are the data's
-    prediction, edges = own.predict_with_edges(_view(s), _prior(s))
+    edges = p.edges  # the query's slic labels are the data's: the edges are in the GT's ids
     assert len(edges) > 0 and set(edges["i"]) <= set(np.unique(s.seg2d)) and set(edges["j"]) <= set(np.unique(s.seg3d))
+    np.testing.assert_array_equal(q.edges, edges)
+    other = _loaded(workdir, segmenter="felzenszwalb").predict(_view(s), _prior(s))
+    assert other.edges is None  # another segmentation's ids are not the GT edges' ids
     assert p.T_cam_from_cloud is None and p.pixels.dtype == np.float32 and (np.diff(p.scores) <= 0).all()
+
+
+def test_segmented_data_passes_the_segments_check(data):
+    """format_version 2 keeps seg2d (binary) with the samples and seg3d with the clouds, neither with
+    Parquet statistics: the check reads their null counts."""
+    index = DataIndex(data)
+    assert list(index.parts) == [("7scenes", "room01")] and index.has_segments("7scenes", "room01")
 
 
 def test_a_run_on_data_without_segments_stops_before_any_work(tmp_path):

@@ -62,16 +62,19 @@ def test_every_printed_ablation_setup_has_a_variant():
         assert printed.matches in hits if printed.matches else hits, printed.describe()
 
 
-def _write(tmp_path, labels, irs, stages=None, protocol=ABLATION, device=None):
+def _write(tmp_path, labels, irs, stages=None, protocol=ABLATION, device=None, precision=None):
     """A RUN of `protocol`'s cell O on two test scenes, two samples each, one method row per label with
-    IR `irs[label]` (all registered) and optional per-stage seconds; the method rows carry their
-    resolved configs as the runner records them."""
+    IR `irs[label]` (all registered), optional per-stage seconds and per-sample edge precisions
+    (`precision[label]`: one value per sample, NaN elsewhere); the method rows carry their resolved
+    configs as the runner records them."""
     specs = resolve_methods(labels, protocol, {})
     rows = []
     for spec in specs:
         for scene, label in (("chess", "O->C"), ("fire", "O->F")):
             for f in range(2):
                 extra = {f"time_{s}_s": v for s, v in (stages or {}).get(spec.label, {}).items()}
+                if spec.label in (precision or {}):
+                    extra["edge_precision"] = precision[spec.label][2 * (scene == "fire") + f]
                 rows.append(row(spec.label, "O", scene, f, irs[spec.label], 0.01, test=label, **extra))
     frame = pd.DataFrame(rows)
     path = tmp_path / "run"
@@ -95,7 +98,7 @@ def _write(tmp_path, labels, irs, stages=None, protocol=ABLATION, device=None):
 def ablation_run(tmp_path):
     labels = _labels()
     irs = {label: round(0.30 + 0.01 * k, 2) for k, label in enumerate(labels)}
-    return _write(tmp_path, labels, irs), irs
+    return _write(tmp_path, labels, irs, precision={"hgi2p-e1": [0.9, 0.7, np.nan, 0.5]}), irs
 
 
 def test_switch_tables_show_one_row_per_variant_with_its_marks(ablation_run):
@@ -105,9 +108,11 @@ def test_switch_tables_show_one_row_per_variant_with_its_marks(ablation_run):
     measured = [r for r in block.rows if not r.reported]
     assert [(r.method, r.texts) for r in measured] == [("hgi2p-noprune", ["✓", "✓", "✓"]), ("hgi2p-e1", ["✓", "", ""]), ("hgi2p-e12", ["✓", "✓", ""])]
     assert [r.values[1] for r in measured] == pytest.approx([irs["hgi2p-noprune"], irs["hgi2p-e1"], irs["hgi2p-e12"]])
-    assert all(math.isnan(r.values[0]) for r in measured)  # no edge precision in this run's results: N/A
+    precision = {r.method: r.values[0] for r in measured}
+    assert precision["hgi2p-e1"] == pytest.approx((0.8 + 0.5) / 2)  # scene means (a NaN sample left out), then their mean
+    assert math.isnan(precision["hgi2p-noprune"]) and math.isnan(precision["hgi2p-e12"])  # rows without predicted edges: N/A
     deltas = {r.method: r.deltas for r in measured}
-    assert deltas["hgi2p-e1"][:2] == pytest.approx([irs["hgi2p-e1"] - 0.478, 1.0 - 0.610])  # against the printed E1-only row
+    assert deltas["hgi2p-e1"] == pytest.approx([0.65 - 0.826, irs["hgi2p-e1"] - 0.478, 1.0 - 0.610])  # against the printed E1-only row
     table = tables["paper_tab_ab_1"]
     assert "Precision (edge precision): per sample, the share of the predicted I2P edges" in table.caption
     assert "N/A" in render_markdown(table) and r"$\checkmark$" in render_latex(table)

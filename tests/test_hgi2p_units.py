@@ -17,7 +17,8 @@ from i2pbench.config import ConfigError, from_mapping
 from i2pbench.geometry import make_pose, project, transform
 from i2pbench.methods.hgi2p.attention import chunked_attention
 from i2pbench.methods.hgi2p.config import HgI2PConfig
-from i2pbench.methods.hgi2p.edges import edge_precision, predicted_edges
+from i2pbench.methods.hgi2p.edges import predicted_edges
+from i2pbench.metrics import edge_precision
 from i2pbench.methods.hgi2p.graph import Affinities, affinities, region_means, vertex_features
 from i2pbench.methods.hgi2p.he_adapting import HEAdapting, RegionSelfAttention, edge_means
 from i2pbench.methods.hgi2p.losses import edge_loss

@@ -324,6 +324,18 @@ def test_one_seed_gives_identical_weights_and_correspondences(quick_runs, test_s
     assert not torch.equal(next(other.model.parameters()), next(a.model.parameters()))
 
 
+def test_fine_tuning_starts_from_init_from(train_samples, tmp_path):
+    """A fine-tuning cell's fit starts from the named folder's weights (here at lr ~ 0: it ends there)."""
+    stored = json.loads((REFERENCE / "config.json").read_text())["config"]
+    method = Matr(from_mapping(MatrConfig, {**stored, "epochs": 1, "lr": 1e-12, "val_max_samples": 1}, "test"))
+    method.fit(train_samples[:4], replace(FIT, init_from=REFERENCE), tmp_path / "tuned")
+    start = load_file(str(REFERENCE / "model.safetensors"))
+    assert all(torch.allclose(v, start[k], atol=1e-6) for k, v in method.model.state_dict().items())
+    fresh = Matr(method.config)
+    fresh.fit(train_samples[:4], FIT, tmp_path / "fresh")
+    assert not all(torch.allclose(v, start[k], atol=1e-6) for k, v in fresh.model.state_dict().items())
+
+
 # ---------------------------------------------------------------- predict: inputs and outputs
 
 

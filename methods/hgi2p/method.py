@@ -2,27 +2,27 @@
 
 It declares the `segments` input: a run on data without seg2d / seg3d stops before any work. `fit`
 trains MATR's loop on `HG_RECIPE` (the Hg-I2P model, its pairs with regions and GT edges) and can
-resume; `FitConfig.init_from` (a fine-tuning cell) starts from that folder's trained `hgi2p` weights.
+resume; `FitConfig.init_from` (a fine-tuning cell) starts from that folder's trained `hgi2p` weights
+(`Matr.fit`).
 `predict` reads the view's image, cloud, colours, intrinsics and seg3d, and the runner's prior; the
 query image's 2D segments come from running `segmenter` on the image (timed as `segmentation`, as the
 paper runs FastSAM at inference), or from the view's seg2d when `segmenter` is "". It never reads the
-depth, the GT pose or the GT edges. Timings: segmentation, preprocess, backbones, coarse_matching,
+depth, the GT pose or the GT edges. `Prediction.edges` holds the predicted edges (`edges.py`) when the
+query's 2D segments are the view's seg2d (same ids as the GT edges, which edge precision needs).
+Timings: segmentation, preprocess, backbones, coarse_matching,
 mp_mining, he_adapting, fine_matching, hc_pruning (seconds; CUDA synchronised at every boundary).
 """
 
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 
-from i2pbench.method import FitConfig, Prediction, SampleView
-from i2pbench.methods.matr.checkpoint import MODEL_FILE
+from i2pbench.method import Prediction, SampleView
 from i2pbench.methods.matr.method import Matr
-from i2pbench.methods.matr.train import Recipe, train
+from i2pbench.methods.matr.train import Recipe
 from i2pbench.segment import Segmenter, make_segmenter
 
 from .ablation import PAPER_SETUP
@@ -47,11 +47,6 @@ class HgI2P(Matr):
         super().__init__(config, device)
         self._segmenter: Segmenter | None = None
 
-    def fit(self, train_samples, config: FitConfig, workdir: Path) -> None:
-        init = None if config.init_from is None else load_file(str(Path(config.init_from) / MODEL_FILE))
-        self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device, self.recipe, init)
-        self.model.eval()
-
     def query_segments(self, view: SampleView) -> tuple[np.ndarray, float | None]:
         """The test image's 2D segments and the seconds the segmenter took (None: the view's seg2d)."""
         if not self.config.segmenter:
@@ -64,17 +59,18 @@ class HgI2P(Matr):
         labels = self._segmenter.segment(np.ascontiguousarray(view.image))
         return labels, time.perf_counter() - start
 
-    def predict_with_edges(self, view: SampleView, prior: np.ndarray) -> tuple[Prediction, np.ndarray]:
-        """`predict`'s answer and the predicted edges (an edge array of segment ids, see `edges.py`):
-        what a predictions file would carry for edge precision once it can hold them."""
+    def predict(self, view: SampleView, prior: np.ndarray) -> Prediction:
         if view.seg3d is None:
             raise ValueError(f"{view.sample_id}: hgi2p needs the cloud's seg3d (run `i2pbench segment` on the data)")
         model = self.ready_model()
         seg2d, seconds = self.query_segments(view)
         answer = predict_pair(model, view.sample_id, view.image, view.points, view.colors, seg2d, view.seg3d, view.intrinsics, prior, torch.device(self.device))
         timings = answer.found.timings if seconds is None else {"segmentation": seconds, **answer.found.timings}
-        prediction = Prediction(view.sample_id, answer.found.pixels, answer.found.points, answer.found.scores, timings=timings)
-        return prediction, answer.edges
+        edges = answer.edges if same_segments(seg2d, view.seg2d) else None
+        return Prediction(view.sample_id, answer.found.pixels, answer.found.points, answer.found.scores, timings=timings, edges=edges)
 
-    def predict(self, view: SampleView, prior: np.ndarray) -> Prediction:
-        return self.predict_with_edges(view, prior)[0]
+
+def same_segments(query: np.ndarray, stored: np.ndarray | None) -> bool:
+    """Whether the query image's 2D segments are the sample's seg2d (same ids): only then are the
+    predicted edges in the ids the GT edges use, so only then does `predict` return them."""
+    return stored is not None and np.array_equal(query, stored)

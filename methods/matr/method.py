@@ -1,7 +1,8 @@
 """`matr`: the 2D3D-MATR-style learned method as an i2pbench `Method`.
 
 `fit` trains on the cell's training samples (which carry depth and GT pose: the GT matches are made
-from them) into the workdir and can resume there; `load` restores the final model; `predict` reads
+from them) into the workdir and can resume there; `FitConfig.init_from` (a fine-tuning cell) starts
+from that folder's trained weights; `load` restores the final model; `predict` reads
 ONLY the view's image, points, colours and the pose prior (and its sample id, which seeds the point
 subsample): never its depth, segments or intrinsics. The prior only moves the cloud into a camera frame
 (`MatrConfig.cloud_frame`): the stored cloud frame is arbitrary, MATR's clouds lie in a camera frame. It returns
@@ -19,10 +20,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from safetensors.torch import load_file
 
 from i2pbench.method import FitConfig, Method, Prediction, SampleView
 
-from .checkpoint import load_model_state
+from .checkpoint import MODEL_FILE, load_model_state
 from .config import MatrConfig, training_key
 from .inference import correspondences
 from .model import MatrModel
@@ -46,7 +48,8 @@ class Matr(Method):
         return {"torch": torch.__version__}
 
     def fit(self, train_samples, config: FitConfig, workdir: Path) -> None:
-        self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device, self.recipe)
+        init = None if config.init_from is None else load_file(str(Path(config.init_from) / MODEL_FILE))
+        self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device, self.recipe, init)
         self.model.eval()
 
     def load(self, workdir: Path) -> None:
