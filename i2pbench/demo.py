@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 STAMP = "demo.json"
-DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr", "hgi2p")
+DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr", "hgi2p", "hgi2p-noprune")
 
 
 @dataclass(frozen=True)
