@@ -233,14 +233,46 @@ def mp(args: argparse.Namespace) -> None:
 
 
 def demo(args: argparse.Namespace) -> None:
-    """IR, RR, FMR, correspondences and edge precision of every row of a demo RUN's main cell (its summary)."""
+    """IR, RR, FMR and edge precision (the run's summary, main cell) and the mean correspondences per
+    sample (its results at the main prior level) of every row of a demo RUN, side by side."""
+    import pandas as pd
+
     run = Path(args.run)
     summary = json.loads((run / "summary.json").read_text())
+    results = pd.read_parquet(run / "results.parquet", columns=["method", "prior_level", "n_corr"])
+    n_corr = results[results["prior_level"] == "main"].groupby("method")["n_corr"].mean()
     rows = []
     for label, entry in summary["methods"].items():
         overall = next(iter(entry["cells"].values()))["overall"]
-        rows.append([label, overall.get("IR"), overall.get("RR"), overall.get("FMR"), overall.get("n_corr"), overall.get("edge_precision")])
+        rows.append([label, overall.get("IR"), overall.get("RR"), overall.get("FMR"), n_corr.get(label), overall.get("edge_precision")])
     print(tabulate(rows, ["row", "IR", "RR", "FMR", "correspondences", "edge precision"], floatfmt=".3f", missingval="-"))
+    print(f"edge precision of every pair the prior mask keeps (what MP-mining selects from): {_mask_precision(run):.3f}")
+
+
+def _mask_precision(run: Path) -> float:
+    """The scene-then-mean edge precision of predicting every (2D, 3D) region pair inside hgi2p's prior
+    mask as an edge, at the run's main prior level: the base rate MP-mining's edges are compared with."""
+    from i2pbench.config import from_mapping
+    from i2pbench.geometry import seed_for
+    from i2pbench.jobs import prior_for
+    from i2pbench.methods.hgi2p import HgI2PConfig
+    from i2pbench.methods.hgi2p.data import prepare_hg_pair
+    from i2pbench.metrics import edge_precision
+    from i2pbench.protocol import load_protocol
+    from i2pbench.reader import SampleReader
+    from i2pbench.sample import edges_array
+
+    config = json.loads((run / "config.json").read_text())
+    cfg = from_mapping(HgI2PConfig, config["run"]["methods"]["hgi2p"]["config"], "hgi2p row")
+    protocol = load_protocol(config["run"]["protocol"]["name"])
+    per_scene: dict[str, list[float]] = {}
+    for s in SampleReader(config["data"], splits=["test"]):
+        prior = prior_for(s, protocol.prior.main, protocol.prior.seed)
+        pair = prepare_hg_pair(s.image, s.points, s.colors, s.seg2d, s.seg3d, s.intrinsics, prior, cfg, np.random.default_rng(seed_for(s.sample_id, cfg.seed)))
+        rows, cols = np.nonzero(pair.regions.mask)
+        kept = edges_array(pair.regions.ids_2d[rows], pair.regions.ids_3d[cols], np.ones(len(rows), np.float32))
+        per_scene.setdefault(s.scene, []).append(edge_precision(kept, s.edges))
+    return float(np.mean([np.nanmean(v) for v in per_scene.values()]))
 
 
 def main() -> None:

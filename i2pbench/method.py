@@ -117,14 +117,13 @@ class NoConfig:
 @dataclass(frozen=True)
 class FitConfig:
     """Run-level settings handed to `Method.fit`: the protocol cell, the global seed, the torch device,
-    whether to show progress, and `init_from`, the folder of a trained model to start from (a fine-tuning
-    cell; None = train from scratch)."""
+    and `init_from`, the folder of a trained model to start from (a fine-tuning cell; None = train from
+    scratch)."""
 
     protocol: str
     cell: str
     seed: int = 0
     device: str = "cpu"
-    progress: bool = False
     init_from: Path | None = None
 
 
