@@ -41,8 +41,8 @@ class HgI2PConfig(MatrConfig):
     alpha: float = 1.6  # E = exp(-alpha d^2) on L2-normalised vertex features
     alpha_pos: float = 0.016  # 1/px^2: the distance-based affinities of the demo's paths (E*d)
     tau_2d: float = 16.0  # px: prior mask radius around a 2D segment centre for projected 3D centres
-    prior_noise_deg: float = 0.0  # expected prior noise: training priors are the GT perturbed by exactly this,
-    prior_noise_m: float = 0.0  # and the mask radius grows by the pixel shift it can cause (f*theta + f*t/z)
+    prior_noise_deg: float = 0.0  # expected prior noise: the mask radius grows by the pixel shift it can cause
+    prior_noise_m: float = 0.0  # (f*theta + f*t/z); with cloud_frame "stored" also the training priors' noise
     # MP-mining
     mp_paths: tuple[str, ...] = ("E1", "E2", "E3")  # the pair features (PATHS), in order
     mp_dim: int = 32  # pair token size
