@@ -11,12 +11,18 @@ Subcommands (each case in its own spawned process, medians over the repeats afte
 - `mp`: MP-mining time and peak memory at M = N = 32, 64, 128 for "full" (chunked SDPA over M*N tokens)
   and "axial" attention, inference (no grad) and one training step (forward + backward). Peak memory:
   the rise of the process's peak RSS over the case (CPU) or the peak allocated GPU memory.
-- `demo RUN`: a finished demo RUN with hgi2p, hgi2p-noprune and matr rows: IR and RR from its
-  summary.json side by side, and hgi2p's edge precision on the test samples (the RUN's trained model,
-  the RUN's priors; `i2pbench.methods.hgi2p.edges` defines it), which the predictions file cannot carry yet.
+- `demo RUN`: a finished demo RUN with hgi2p, hgi2p-noprune and matr rows: IR, RR, FMR and edge
+  precision from its summary.json side by side, correspondences per sample from its results, and the
+  edge precision of the prior mask alone (every masked region pair called an edge: the base rate).
+- `edges`: hgi2p's tiny preset trained for `--epochs` on MATR's reference room (slic segments); on the
+  held-out sequences at a 5 deg / 10 cm prior: the edge precision of the predicted edges, of the best
+  predicted edge of each 2D segment, of the prior mask alone and of the nearest projected 3D centre of each
+  2D segment (geometry alone), with edges per sample and the IR; `--edge-loss-on prior` trains the edge
+  loss on every masked entry.
 
 Run: .venv/bin/python bench/bench_hgi2p.py latency|he|mp [--device cpu] [--threads 1]
      .venv/bin/python bench/bench_hgi2p.py demo /tmp/hg-demo/run
+     .venv/bin/python bench/bench_hgi2p.py edges --epochs 60 [--edge-loss-on prior]
 Prints tables, asserts nothing.
 """
 
@@ -250,41 +256,94 @@ def demo(args: argparse.Namespace) -> None:
 
 
 def _mask_precision(run: Path) -> float:
-    """The scene-then-mean edge precision of predicting every (2D, 3D) region pair inside hgi2p's prior
-    mask as an edge, at the run's main prior level: the base rate MP-mining's edges are compared with."""
+    """The scene-then-mean edge precision of calling every pair in hgi2p's prior mask an edge, at the
+    run's main prior level (the base rate MP-mining's edges are compared with)."""
     from i2pbench.config import from_mapping
-    from i2pbench.geometry import seed_for
     from i2pbench.jobs import prior_for
     from i2pbench.methods.hgi2p import HgI2PConfig
-    from i2pbench.methods.hgi2p.data import prepare_hg_pair
     from i2pbench.metrics import edge_precision
     from i2pbench.protocol import load_protocol
     from i2pbench.reader import SampleReader
-    from i2pbench.sample import edges_array
 
     config = json.loads((run / "config.json").read_text())
     cfg = from_mapping(HgI2PConfig, config["run"]["methods"]["hgi2p"]["config"], "hgi2p row")
     protocol = load_protocol(config["run"]["protocol"]["name"])
     per_scene: dict[str, list[float]] = {}
     for s in SampleReader(config["data"], splits=["test"]):
-        prior = prior_for(s, protocol.prior.main, protocol.prior.seed)
-        pair = prepare_hg_pair(s.image, s.points, s.colors, s.seg2d, s.seg3d, s.intrinsics, prior, cfg, np.random.default_rng(seed_for(s.sample_id, cfg.seed)))
-        rows, cols = np.nonzero(pair.regions.mask)
-        kept = edges_array(pair.regions.ids_2d[rows], pair.regions.ids_3d[cols], np.ones(len(rows), np.float32))
-        per_scene.setdefault(s.scene, []).append(edge_precision(kept, s.edges))
+        per_scene.setdefault(s.scene, []).append(edge_precision(mask_edges(s, prior_for(s, protocol.prior.main, protocol.prior.seed), cfg), s.edges))
     return float(np.mean([np.nanmean(v) for v in per_scene.values()]))
+
+
+def mask_edges(sample, prior: np.ndarray, cfg, nearest: bool = False) -> np.ndarray:
+    """Every (2D, 3D) region pair inside hgi2p's prior mask of `sample` under `prior` as an edge array,
+    or (`nearest`) per 2D segment only the masked 3D segment whose centre projects nearest to its centre."""
+    from i2pbench.geometry import seed_for
+    from i2pbench.methods.hgi2p.data import prepare_hg_pair
+    from i2pbench.sample import edges_array
+
+    rng = np.random.default_rng(seed_for(sample.sample_id, cfg.seed))
+    regions = prepare_hg_pair(sample.image, sample.points, sample.colors, sample.seg2d, sample.seg3d, sample.intrinsics, prior, cfg, rng).regions
+    rows, cols = np.nonzero(regions.mask)
+    closeness = -np.linalg.norm(regions.centres_2d[rows] - regions.projected_3d[cols], axis=1)
+    edges = edges_array(regions.ids_2d[rows], regions.ids_3d[cols], closeness.astype(np.float32))
+    return best_per_segment(edges) if nearest else edges
+
+
+def best_per_segment(edges: np.ndarray) -> np.ndarray:
+    """The highest-scored edge of each 2D segment."""
+    order = np.lexsort((-edges["iou"], edges["i"]))
+    ranked = edges[order]
+    return ranked[np.unique(ranked["i"], return_index=True)[1]]
+
+
+def edges(args: argparse.Namespace) -> None:
+    """Held-out edge precision of a trained tiny hgi2p against the prior mask's base rate."""
+    from i2pbench.config import from_mapping
+    from i2pbench.geometry import perturb_pose, seed_for
+    from i2pbench.method import FitConfig, SampleView, view_fields
+    from i2pbench.methods.hgi2p import HgI2P, HgI2PConfig
+    from i2pbench.methods.matr.reference import make_reference_data
+    from i2pbench.metrics import edge_precision, inlier_ratio_3d
+    from i2pbench.reader import SampleReader
+
+    _threads(args.threads)
+    with tempfile.TemporaryDirectory() as tmp:
+        data = make_reference_data(Path(tmp) / "reference", segmenter="slic")
+        train, test = list(SampleReader(data, splits=["train"])), list(SampleReader(data, splits=["test"]))
+        values = {"epochs": args.epochs, "prior_noise_deg": 5.0, "prior_noise_m": 0.1, "val_max_samples": 1, "edge_loss_on": args.edge_loss_on}
+        cfg = from_mapping(HgI2PConfig, values, "bench")
+        method = HgI2P(cfg)
+        start = time.perf_counter()
+        method.fit(train, FitConfig(protocol="bench", cell="hgi2p"), Path(tmp) / "model")
+        seconds = time.perf_counter() - start
+        found: dict[str, list[tuple[float, int]]] = {
+            "predicted edges (row share of E^ >= edge_threshold)": [], "every pair in the prior mask (base rate)": [],
+            "the best predicted edge of each 2D segment": [], "the nearest projected 3D centre of each 2D segment (geometry alone)": [],
+        }  # fmt: skip
+        irs = []
+        for s in test:
+            prior = perturb_pose(s.T_cam_from_cloud, 5.0, 0.1, np.random.default_rng(seed_for(s.sample_id, 7)))
+            p = method.predict(SampleView(view_fields(s, {"segments"})), prior)
+            irs.append(inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, 0.05) if len(p.pixels) else 0.0)
+            for name, chosen in zip(found, (p.edges, mask_edges(s, prior, cfg), best_per_segment(p.edges), mask_edges(s, prior, cfg, nearest=True))):
+                found[name].append((edge_precision(chosen, s.edges), len(chosen)))
+    print(f"hgi2p tiny, edge_loss_on {args.edge_loss_on}, {args.epochs} epochs on {len(train)} training samples ({seconds:.0f} s); {len(test)} held-out samples at 5 deg / 10 cm; IR (5 cm) {np.mean(irs):.3f}")
+    rows = [[name, np.nanmean([v for v, _ in values]), np.mean([n for _, n in values])] for name, values in found.items()]
+    print(tabulate(rows, ["edges", "edge precision", "edges per sample"], floatfmt=".3f"))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=("latency", "he", "mp", "demo"))
+    parser.add_argument("what", choices=("latency", "he", "mp", "demo", "edges"))
     parser.add_argument("run", nargs="?", help="demo: the RUN folder")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
     parser.add_argument("--paper", action="store_true", help="latency: also the paper preset (meant for a GPU)")
+    parser.add_argument("--epochs", type=int, default=60, help="edges: training epochs")
+    parser.add_argument("--edge-loss-on", default="edges", choices=("edges", "prior"), help="edges: the edge loss's entries (HgI2PConfig.edge_loss_on)")
     args = parser.parse_args()
-    {"latency": latency, "he": he, "mp": mp, "demo": demo}[args.what](args)
+    {"latency": latency, "he": he, "mp": mp, "demo": demo, "edges": edges}[args.what](args)
 
 
 if __name__ == "__main__":
