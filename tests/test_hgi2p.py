@@ -10,6 +10,7 @@ import json
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -17,16 +18,19 @@ from safetensors.torch import load_file
 from i2pbench.config import from_mapping
 from i2pbench.errors import ConfigError
 from i2pbench.geometry import invert, perturb_pose, transform
-from i2pbench.method import FitConfig, LeakError, SampleView, view_fields
+from i2pbench.method import METHODS, FitConfig, LeakError, Method, SampleView, view_fields
 from i2pbench.methods.hgi2p import HgI2P, HgI2PConfig
 from i2pbench.methods.hgi2p.data import HgTrainingPairs, collate
 from i2pbench.methods.hgi2p.model import HgI2PModel
 from i2pbench.methods.matr.checkpoint import read_log
 from i2pbench.methods.matr.reference import make_reference_data
+from i2pbench.metrics import edge_precision
+from i2pbench.predictions import Prediction
 from i2pbench.protocol import load_protocol
 from i2pbench.reader import SampleReader
 from i2pbench.runner import run_benchmark
 from i2pbench.runplan import DataIndex
+from i2pbench.sample import edges_array
 
 FIT = FitConfig(protocol="test", cell="hgi2p", seed=0)
 NOISE = {"prior_noise_deg": 5.0, "prior_noise_m": 0.1}
@@ -296,6 +300,33 @@ def test_segmented_data_passes_the_segments_check(data):
     Parquet statistics: the check reads their null counts."""
     index = DataIndex(data)
     assert list(index.parts) == [("7scenes", "room01")] and index.has_segments("7scenes", "room01")
+
+
+class EveryPair(Method):
+    """Calls every (seg2d id, seg3d id) pair of its view an edge and answers the prior."""
+
+    name = "every-pair"
+    inputs = frozenset({"segments"})
+
+    def predict(self, view, prior):
+        i, j = np.meshgrid(np.unique(view.seg2d[view.seg2d > 0]), np.unique(view.seg3d[view.seg3d >= 0]), indexing="ij")
+        edges = edges_array(i.ravel(), j.ravel(), np.ones(i.size, np.float32))
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior, edges=edges)
+
+
+METHODS.register(EveryPair)
+
+
+def test_predicted_edges_cross_the_isolated_worker_and_are_scored(data, test_samples, tmp_path):
+    """A run stores the predicted edges with the predictions and scores them from the stored file."""
+    run_benchmark(load_protocol("demo"), data, tmp_path / "run", ["every-pair"])
+    results = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    main = results[results["prior_level"] == "main"].set_index("sample_id")
+    assert len(main) == len(test_samples) and not main["isolated"].eq(False).any()
+    for s in test_samples:
+        i, j = np.meshgrid(np.unique(s.seg2d[s.seg2d > 0]), np.unique(s.seg3d[s.seg3d >= 0]), indexing="ij")
+        expected = edge_precision(edges_array(i.ravel(), j.ravel(), np.ones(i.size, np.float32)), s.edges)
+        assert 0 < expected < 1 and main.loc[s.sample_id, "edge_precision"] == pytest.approx(expected)
 
 
 def test_a_run_on_data_without_segments_stops_before_any_work(tmp_path):
