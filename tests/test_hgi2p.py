@@ -39,12 +39,7 @@ QUICK = {"epochs": 1, "max_points": 600, "val_max_samples": 1, **NOISE}  # the d
 RELAXED = {"fine_threshold": 0.0}  # inference only: every mutual pair, so pruning has work on a short training
 
 
-@pytest.fixture(scope="session", autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="session")

@@ -42,14 +42,7 @@ PNP_SETTING = "fast"  # MAGSAC++ and refinement; see test_trained_model_register
 IR_RADIUS_M = 0.05
 
 
-@pytest.fixture(scope="session", autouse=True)
-def one_thread():
-    """One torch thread: the CI machine has 2 shared cores, where 2 threads run slower (and one
-    thread count keeps the determinism checks meaningful)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="session")
