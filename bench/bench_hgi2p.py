@@ -270,23 +270,28 @@ def _mask_precision(run: Path) -> float:
     protocol = load_protocol(config["run"]["protocol"]["name"])
     per_scene: dict[str, list[float]] = {}
     for s in SampleReader(config["data"], splits=["test"]):
-        per_scene.setdefault(s.scene, []).append(edge_precision(mask_edges(s, prior_for(s, protocol.prior.main, protocol.prior.seed), cfg), s.edges))
+        regions = masked_regions(s, prior_for(s, protocol.prior.main, protocol.prior.seed), cfg)
+        per_scene.setdefault(s.scene, []).append(edge_precision(mask_edges(regions), s.edges))
     return float(np.mean([np.nanmean(v) for v in per_scene.values()]))
 
 
-def mask_edges(sample, prior: np.ndarray, cfg, nearest: bool = False) -> np.ndarray:
-    """Every (2D, 3D) region pair inside hgi2p's prior mask of `sample` under `prior` as an edge array,
-    or (`nearest`) per 2D segment only the masked 3D segment whose centre projects nearest to its centre."""
+def masked_regions(sample, prior: np.ndarray, cfg):
+    """hgi2p's regions (`regions.Regions`, with the prior mask) of `sample` under `prior`."""
     from i2pbench.geometry import seed_for
     from i2pbench.methods.hgi2p.data import prepare_hg_pair
-    from i2pbench.sample import edges_array
 
     rng = np.random.default_rng(seed_for(sample.sample_id, cfg.seed))
-    regions = prepare_hg_pair(sample.image, sample.points, sample.colors, sample.seg2d, sample.seg3d, sample.intrinsics, prior, cfg, rng).regions
+    return prepare_hg_pair(sample.image, sample.points, sample.colors, sample.seg2d, sample.seg3d, sample.intrinsics, prior, cfg, rng).regions
+
+
+def mask_edges(regions) -> np.ndarray:
+    """Every (2D, 3D) region pair inside the prior mask as an edge array, scored by how near the 3D
+    centre projects to the 2D centre (`best_per_segment` then keeps the nearest of each 2D segment)."""
+    from i2pbench.sample import edges_array
+
     rows, cols = np.nonzero(regions.mask)
     closeness = -np.linalg.norm(regions.centres_2d[rows] - regions.projected_3d[cols], axis=1)
-    edges = edges_array(regions.ids_2d[rows], regions.ids_3d[cols], closeness.astype(np.float32))
-    return best_per_segment(edges) if nearest else edges
+    return edges_array(regions.ids_2d[rows], regions.ids_3d[cols], closeness.astype(np.float32))
 
 
 def best_per_segment(edges: np.ndarray) -> np.ndarray:
@@ -325,7 +330,8 @@ def edges(args: argparse.Namespace) -> None:
             prior = perturb_pose(s.T_cam_from_cloud, 5.0, 0.1, np.random.default_rng(seed_for(s.sample_id, 7)))
             p = method.predict(SampleView(view_fields(s, {"segments"})), prior)
             irs.append(inlier_ratio_3d(p.pixels, p.points, s.depth_m, s.intrinsics, s.T_cam_from_cloud, 0.05) if len(p.pixels) else 0.0)
-            for name, chosen in zip(found, (p.edges, mask_edges(s, prior, cfg), best_per_segment(p.edges), mask_edges(s, prior, cfg, nearest=True))):
+            masked = mask_edges(masked_regions(s, prior, cfg))
+            for name, chosen in zip(found, (p.edges, masked, best_per_segment(p.edges), best_per_segment(masked))):
                 found[name].append((edge_precision(chosen, s.edges), len(chosen)))
     print(f"hgi2p tiny, edge_loss_on {args.edge_loss_on}, {args.epochs} epochs on {len(train)} training samples ({seconds:.0f} s); {len(test)} held-out samples at 5 deg / 10 cm; IR (5 cm) {np.mean(irs):.3f}")
     rows = [[name, np.nanmean([v for v, _ in values]), np.mean([n for _, n in values])] for name, values in found.items()]

@@ -40,6 +40,9 @@ def even_subset(ids: Sequence[str], cap: int) -> list[str]:
     return [ids[k] for k in picks]
 
 
+SEGMENT_COLUMNS = frozenset({"seg2d", "seg3d"})  # what a method declaring the `segments` input reads
+
+
 class DataIndex:
     """Sample ids per (dataset, scene) and split of a data root, read from the id columns only."""
 
@@ -85,9 +88,6 @@ class DataIndex:
                     return False
                 found.add(name)
         return found == SEGMENT_COLUMNS
-
-
-SEGMENT_COLUMNS = frozenset({"seg2d", "seg3d"})
 
 
 INFERENCE_ONLY = "inference_only"  # dataclass field metadata key: the field does not change a trained model

@@ -297,6 +297,12 @@ def test_segmented_data_passes_the_segments_check(data):
     assert list(index.parts) == [("7scenes", "room01")] and index.has_segments("7scenes", "room01")
 
 
+def every_pair(seg2d: np.ndarray, seg3d: np.ndarray) -> np.ndarray:
+    """Every (seg2d id, seg3d id) pair of a sample's segments as an edge array."""
+    i, j = np.meshgrid(np.unique(seg2d[seg2d > 0]), np.unique(seg3d[seg3d >= 0]), indexing="ij")
+    return edges_array(i.ravel(), j.ravel(), np.ones(i.size, np.float32))
+
+
 class EveryPair(Method):
     """Calls every (seg2d id, seg3d id) pair of its view an edge and answers the prior."""
 
@@ -304,9 +310,7 @@ class EveryPair(Method):
     inputs = frozenset({"segments"})
 
     def predict(self, view, prior):
-        i, j = np.meshgrid(np.unique(view.seg2d[view.seg2d > 0]), np.unique(view.seg3d[view.seg3d >= 0]), indexing="ij")
-        edges = edges_array(i.ravel(), j.ravel(), np.ones(i.size, np.float32))
-        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior, edges=edges)
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior, edges=every_pair(view.seg2d, view.seg3d))
 
 
 METHODS.register(EveryPair)
@@ -319,8 +323,7 @@ def test_predicted_edges_cross_the_isolated_worker_and_are_scored(data, test_sam
     main = results[results["prior_level"] == "main"].set_index("sample_id")
     assert len(main) == len(test_samples) and not main["isolated"].eq(False).any()
     for s in test_samples:
-        i, j = np.meshgrid(np.unique(s.seg2d[s.seg2d > 0]), np.unique(s.seg3d[s.seg3d >= 0]), indexing="ij")
-        expected = edge_precision(edges_array(i.ravel(), j.ravel(), np.ones(i.size, np.float32)), s.edges)
+        expected = edge_precision(every_pair(s.seg2d, s.seg3d), s.edges)
         assert 0 < expected < 1 and main.loc[s.sample_id, "edge_precision"] == pytest.approx(expected)
 
 
