@@ -1,4 +1,5 @@
-"""Shared fixtures: the real-data folder (tests skip when it is absent), small generated datasets and one
+"""Shared fixtures: the real-data folder (tests skip when it is absent), small generated datasets (a raw
+7-Scenes folder among them) and one
 torch thread for the learned methods' tests."""
 
 from __future__ import annotations
@@ -27,4 +28,14 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def raw7(tmp_path_factory) -> Path:
+    """A small native 7-Scenes folder: scene `room`, sequence 1 train and 2 test, 4 frames each."""
+    import indoor_fixtures as fx
+
+    root = tmp_path_factory.mktemp("raw7")
+    fx.write_7scenes(root, "room", {1: "train", 2: "test"}, frames=4)
+    return root
 

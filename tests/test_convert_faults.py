@@ -50,13 +50,6 @@ def skipped(out: Path, dataset: str) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def raw7(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("raw7")
-    fx.write_7scenes(root, "room", {1: "train", 2: "test"}, frames=4)
-    return root
-
-
-@pytest.fixture(scope="module")
 def scannet_raw(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("scannet") / "raw"
     with threadpool_limits(1):

@@ -43,13 +43,6 @@ def assert_valid(root: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def raw7(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("raw7")
-    fx.write_7scenes(root, "room", {1: "train", 2: "test"}, frames=4)
-    return root
-
-
-@pytest.fixture(scope="module")
 def out7(raw7, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("out7")
     prepare(CONVERTERS.get("7scenes")(raw7), out, PrepareConfig(**FAST), progress=False)
