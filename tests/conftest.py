@@ -1,6 +1,5 @@
 """Shared fixtures: the real-data folder (tests skip when it is absent), small generated datasets (a raw
-7-Scenes folder among them) and one
-torch thread for the learned methods' tests."""
+7-Scenes folder among them) and one torch thread for the learned methods' tests."""
 
 from __future__ import annotations
 
