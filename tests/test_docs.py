@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from i2pbench.cli import Commands, app
+from i2pbench.cli import PANELS, app
 
 REPO = Path(__file__).resolve().parents[1]
 DOC_PATH = re.compile(r"\bdocs/[A-Za-z0-9_./-]+\.md\b")
@@ -32,7 +32,7 @@ def test_the_readme_is_short_and_starts_with_the_two_commands():
     assert "scripts/setup.sh" in ci and "pytest" in ci  # CI runs the README's test command
 
 
-@pytest.mark.parametrize("command", Commands.ORDER)
+@pytest.mark.parametrize("command", [name for commands in PANELS.values() for name, _ in commands])
 def test_every_command_has_help(command):
     result = CliRunner().invoke(app, [command, "--help"])
     assert result.exit_code == 0 and "Usage" in result.output and len(result.output) > 200

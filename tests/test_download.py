@@ -20,8 +20,10 @@ from download_fixtures import LocalServer, rgbdv2_archives, sevenscenes_archive,
 from i2pbench.cli import app
 from i2pbench.config import ConfigError
 from i2pbench.convert import CONVERTERS
-from i2pbench.download import FetchConfig, download_dataset, download_sources
+from i2pbench.download.config import FetchConfig
 from i2pbench.download.report import size_text
+from i2pbench.download.runner import download_dataset
+from i2pbench.download.sources import download_sources
 
 QUIET = FetchConfig(progress=False, timeout=10)
 CHESS, FIRE = sevenscenes_archive("chess"), sevenscenes_archive("fire", sequences=1)

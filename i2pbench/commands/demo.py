@@ -25,8 +25,10 @@ def main(
     workers: int = typer.Option(D.workers, "--workers", help="Worker processes for prepare and run."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Run the whole suite on synthetic 7-Scenes-layout data and print where the tables and figures are.
-    A rerun reuses every finished stage."""
+    """Run the whole suite on synthetic data; print where the report is.
+
+    Synthetic 7-Scenes-layout data is rendered, prepared, benchmarked and reported; a rerun reuses every
+    finished stage."""
     from ..config import from_mapping
     from ..demo import run_demo
 

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ..download.fetch import FetchConfig
+from ..download.config import FetchConfig
 
 DEFAULTS = FetchConfig()
 
@@ -24,12 +24,16 @@ def main(
     timeout: float = typer.Option(DEFAULTS.timeout, help="Seconds a connection may stay silent."),
     quiet: bool = typer.Option(False, help="No progress bars."),
 ) -> None:
-    """Download a dataset's archives from their official hosts (resuming partial files), check their size
-    and SHA-256 (recorded on the first download), and extract them atomically into TO, so that
-    `i2pbench prepare DATASET --raw TO` runs next. Already extracted archives are skipped. Offline,
-    download the named files by hand into TO/downloads/ and re-run: only the extraction runs."""
+    """Fetch a dataset's archives into the raw layout prepare reads.
+
+    Fetches from the official hosts (resuming partial files), checks size and SHA-256 (recorded on the
+    first download) and extracts atomically into TO, so that `i2pbench prepare DATASET --raw TO` runs
+    next. Extracted archives are skipped. Offline, put the named files into TO/downloads/ and re-run:
+    only the extraction runs."""
     from ..errors import ConfigError
-    from ..download import LicensedDataset, download_dataset, download_sources
+    from ..download.runner import download_dataset
+    from ..download.sources import download_sources
+    from ..download.spec import LicensedDataset
     from ..download.report import describe_licensed, list_table, results_table
 
     sources = download_sources()

@@ -84,9 +84,11 @@ def main(
     label: Optional[str] = typer.Option(None, "--label", help="The method row label these predictions are of (what --rr-threshold-method LABEL=METRES matches)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
-    """Score a predictions file against a dataset: writes DIR/results.parquet (one row per sample) and
-    DIR/summary.json (overall, per dataset, per scene, with metric definitions) and prints the table.
-    Samples missing from the predictions count as failed registrations."""
+    """Score an outside method's predictions file against a dataset.
+
+    Writes DIR/results.parquet (one row per sample) and DIR/summary.json (overall, per dataset, per
+    scene, with metric definitions) and prints the table. Samples missing from the predictions count as
+    failed registrations."""
     from ..errors import NotFoundError
     from ..evaluate import EvalConfig
     from ..scoring import evaluate_data, write_evaluation

@@ -12,8 +12,10 @@ def main(
     dataset: list[str] = typer.Option(None, "--dataset", help="Only these datasets (repeatable)."),
     csv: Path = typer.Option(None, "--csv", help="Also write the table as CSV here."),
 ) -> None:
-    """A table per dataset/scene/split: samples, mean points, mean overlap, and 3D segments, edges per
-    segment and mean best edge IoU when the data is segmented."""
+    """Print statistics of a data root per dataset, scene and split.
+
+    Samples, mean points, mean overlap, and 3D segments, edges per segment and mean best edge IoU when
+    the data is segmented."""
     from tabulate import tabulate
 
     from ..dataset_stats import sample_table, scene_summary

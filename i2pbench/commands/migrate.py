@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from ..format import MediaEncoding
+from ..media import MediaEncoding
 
 DEFAULTS = MediaEncoding()
 
@@ -16,8 +16,10 @@ def main(
     image_encoding: str = typer.Option(DEFAULTS.image, help="png, source, raw, raw-lz4 or raw-zstd (see docs/format.md)."),
     depth_encoding: str = typer.Option(DEFAULTS.depth, help="Encoding of depth and seg2d maps (same choices)."),
 ) -> None:
-    """Rewrite format_version 1 scenes in format_version 2 in place: each fragment's cloud stored once,
-    media in the chosen encodings; samples read back identical. Rerun to finish an interrupted migration."""
+    """Rewrite format_version 1 data in format_version 2, in place.
+
+    Each fragment's cloud is stored once, media in the chosen encodings; samples read back identical.
+    Rerun to finish an interrupted migration."""
     from ..config import ConfigError
     from ..migrate import migrate_data
     from ..reader import FormatError

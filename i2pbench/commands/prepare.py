@@ -17,7 +17,6 @@ import typer
 from typer.core import TyperGroup
 
 from ..cli_options import command_from_parameters, dataclass_parameters, given
-from ..executor import ExecutorConfig
 from . import domain_errors
 
 
@@ -32,6 +31,7 @@ def _common(raw: Path = typer.Option(..., "--raw", help="Root of the raw dataset
 def dataset_command(name: str) -> typer.Typer:
     """A one-command typer app `name` whose options come from the dataclasses (see the module docstring)."""
     from ..convert import CONVERTERS, PrepareConfig
+    from ..executor import ExecutorConfig
 
     converter = CONVERTERS.get(name)
     shared = [*inspect.signature(_common, eval_str=True).parameters.values(), *dataclass_parameters(PrepareConfig), *dataclass_parameters(ExecutorConfig)]
@@ -41,7 +41,7 @@ def dataset_command(name: str) -> typer.Typer:
     if clash:
         raise typer.BadParameter(f"dataset {name}: option(s) {clash} of {converter.Options.__name__} clash with prepare's own options")
     summary = (inspect.getdoc(inspect.getmodule(converter)) or name).splitlines()[0]
-    app = typer.Typer(add_completion=False)
+    app = typer.Typer(add_completion=False, rich_markup_mode="markdown")
     app.command(
         name,
         help=f"{summary}\n\nConvert a raw {name} dataset into I2P samples: images at the stored size with registered depth, clouds fused "
@@ -71,12 +71,15 @@ class PrepareGroup(TyperGroup):
         return typer.main.get_command(dataset_command(name))
 
 
-app = typer.Typer(cls=PrepareGroup, no_args_is_help=True, add_completion=False, help="Convert a raw dataset into I2P samples: `i2pbench prepare DATASET --raw RAW --out DATA` (`prepare DATASET --help` lists the dataset's options).")
+app = typer.Typer(cls=PrepareGroup, no_args_is_help=True, add_completion=False, rich_markup_mode="markdown")
 
 
 @app.callback()
 def main() -> None:
-    """Convert a raw dataset into I2P samples (one sub-command per dataset)."""
+    """Convert a raw dataset into Parquet I2P samples.
+
+    `i2pbench prepare DATASET --raw RAW --out DATA`, one sub-command per dataset; `prepare DATASET --help`
+    lists the dataset's own options."""
 
 
 def run_prepare(dataset: str, values: dict[str, Any]) -> None:
@@ -86,6 +89,7 @@ def run_prepare(dataset: str, values: dict[str, Any]) -> None:
     from ..config import from_mapping
     from ..convert import CONVERTERS, PrepareConfig
     from ..convert.pipeline import prepare
+    from ..executor import ExecutorConfig
     from ..segment import annotator_factory
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(message)s")

@@ -13,10 +13,12 @@ def main(
     formats: str = typer.Option("latex,markdown,csv", "--format", help="Comma-separated table formats: latex, markdown, csv."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Also draw the PNG figures."),
 ) -> None:
-    """The paper's tables (IR/RR per scene and per dataset, the compact and pooled tables, pose errors per
-    dataset, runtime per stage), with the paper's printed rows beside the measured ones, and figures (RR
-    against its threshold and the prior noise, methods' correspondences side by side, segments) of a run;
-    see docs/report.md."""
+    """Write a run's tables, figures and web page.
+
+    The paper's tables (IR/RR per scene and per dataset, the compact and pooled tables, pose errors per
+    dataset, runtime per stage) with the paper's printed rows beside the measured ones, the figures (RR
+    against its threshold and the prior noise, methods' correspondences side by side, segments) and
+    report.html, which holds them all; see docs/report.md."""
     from ..reports.build import parse_formats, write_report
 
     try:

@@ -122,8 +122,10 @@ def main(
     in_process: bool = typer.Option(False, "--in-process", help="Debugging: run methods in this process instead of isolated workers; every result is marked as not isolated."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Run the protocol's benchmark matrix (method row x cell x test scene x prior level): train where a
-    method needs it, predict (each job's raw answers stored), then score. Writes RUN/results.parquet (one
+    """Run a protocol's benchmark matrix: train, predict, score.
+
+    The matrix is method row x cell x test scene x prior level: train where a method needs it, predict
+    (each job's raw answers stored), then score. Writes RUN/results.parquet (one
     row per sample), RUN/summary.json (per method row and cell) and RUN/config.json; finished jobs are
     skipped on a rerun, and a changed evaluation setting only re-scores."""
     from ..runner import run_benchmark

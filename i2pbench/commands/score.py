@@ -32,9 +32,11 @@ def main(
     executor: str = typer.Option("local", "--executor", help="local, process or ray (scoring runs per test scene)."),
     workers: int = typer.Option(1, "--workers", help="Worker processes (process) or CPUs of the private local Ray (ray)."),
 ) -> None:
-    """Score the stored predictions of every job with the run's evaluation settings, changed by the options
-    given: results.parquet and summary.json are rewritten (or written to --out) and the table printed.
-    Only a change of the PnP setting or seed estimates poses again; nothing else is recomputed."""
+    """Re-score a run's stored predictions; no method runs.
+
+    Uses the run's evaluation settings changed by the options given: results.parquet and summary.json
+    are rewritten (or written to --out) and the table printed. Only a change of the PnP setting or seed
+    estimates poses again; nothing else is recomputed."""
     from ..evaluate import EvalConfig
     from ..runfiles import RunFiles
     from ..runner import load_run_config, score_run

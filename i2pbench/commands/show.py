@@ -13,8 +13,9 @@ def main(
     out: Path = typer.Option(..., "--out", help="PNG to write."),
     max_points: int = typer.Option(50000, help="Draw at most this many points (seeded subsample)."),
 ) -> None:
-    """Draw the image with the cloud projected by the GT pose, coloured by depth (and the 2D/3D
-    segments and their edges when the sample has them)."""
+    """Draw a sample: its cloud projected into its image by the GT pose.
+
+    Points are coloured by depth; the 2D/3D segments and their edges are drawn when the sample has them."""
     from ..reader import SampleReader
     from ..visualize import render_sample
 

@@ -19,7 +19,9 @@ def main(
     executor: str = typer.Option("local", "--executor", help="local, process or ray (the output is identical)."),
     workers: int = typer.Option(1, min=1, help="Worker processes (process) or CPUs of the private local Ray (ray)."),
 ) -> None:
-    """Render procedural scenes (CPU ray casting) and write them as the named dataset's raw files, plus
+    """Write synthetic raw data in a dataset's native layout.
+
+    Renders procedural scenes (CPU ray casting) and writes them as the named dataset's raw files, plus
     synth.json and an object-id oracle under RAWDIR/oracle/."""
     from ..synth import synth_config_from_file, synthesize
     from .run import executor_config

@@ -24,9 +24,11 @@ def main(
     in_process: bool = typer.Option(False, "--in-process", help="Debugging: train in this process instead of an isolated worker."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Train the methods that need training on each protocol cell's training set (`fit`), without
-    predicting; a later `i2pbench run` with the same settings and model store reuses the models. An
-    interrupted training resumes from its last checkpoint."""
+    """Train a protocol's learned methods, without predicting.
+
+    Each method that needs training is fitted on each protocol cell's training set; a later
+    `i2pbench run` with the same settings and model store reuses the models. An interrupted training
+    resumes from its last checkpoint."""
     from ..runner import run_benchmark
 
     proto, rows, overrides = load_run_inputs(protocol, methods, set_, None, None, None)

@@ -8,7 +8,9 @@ import typer
 
 
 def main(data: Path = typer.Argument(..., help="Data root (DATA/<dataset>/<scene>/part-*.parquet) or one part file.")) -> None:
-    """Check every part: schema, lengths, finite poses, non-empty clouds, sane intrinsics, overlap
+    """Check a data root: schema, GT, overlap and manifest hashes.
+
+    Checks every part: schema, lengths, finite poses, non-empty clouds, sane intrinsics, overlap
     recomputed within 0.01, and manifest hashes. Exits non-zero naming each faulty sample or file."""
     from ..validate import validate_data
 
