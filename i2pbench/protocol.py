@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
+import string
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -23,7 +26,7 @@ from .config import from_mapping, load_toml, to_mapping
 from .errors import ConfigError, ProtocolError
 from .evaluate import EvalConfig
 from .format import SPLITS
-from .published import PublishedRow, check_published
+from .published import AVG, PublishedRow
 
 
 def _check_splits(splits: list[str], where: str) -> None:
@@ -70,6 +73,16 @@ class TestSet:
         if not self.label:
             return scene
         return self.label.format(n=n, scene=scene) if not self.scene else self.label
+
+    def label_pattern(self) -> re.Pattern[str] | None:
+        """The column labels this test set can produce, as a regex (`SE-{n}` -> `SE-[0-9]+`); None for a
+        test set of every scene without a label (its columns are whatever scenes the data has)."""
+        if self.scene:
+            return re.compile(re.escape(self.label_of(self.scene, 1)))
+        if not self.label:
+            return None
+        fields = {"n": "[0-9]+", "scene": ".+"}
+        return re.compile("".join(re.escape(literal) + fields.get(name or "", "") for literal, name, _, _ in string.Formatter().parse(self.label)))
 
 
 @dataclass(frozen=True)
@@ -217,6 +230,31 @@ class Protocol:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-friendly values of the resolved protocol (stored in the run's config)."""
         return to_mapping(self)
+
+
+def check_published(rows: Sequence[PublishedRow], cells: Sequence[Cell]) -> None:
+    """Raise ValueError naming the row (`published[k]`) and the key for a row whose cell or dataset the
+    protocol lacks, or whose value key is neither a label of the row's test columns, nor AVG, nor one of
+    the row's `paper_columns` (a paper-only column may not shadow a protocol label either)."""
+    by_name = {c.name: c for c in cells}
+    for k, row in enumerate(rows):
+        where = f"published[{k}] ({row.describe()})"
+        if row.cell and row.cell not in by_name:
+            raise ValueError(f"{where}: unknown cell '{row.cell}'; the protocol's cells: {', '.join(by_name)}")
+        tests = [t for c in cells if row.cell in ("", c.name) for t in c.test]
+        if row.dataset:
+            datasets = sorted({t.dataset for t in tests})
+            if row.dataset not in datasets:
+                raise ValueError(f"{where}: key 'dataset': '{row.dataset}' is not tested there; datasets: {', '.join(datasets)}")
+            tests = [t for t in tests if t.dataset == row.dataset]
+        columns = {t.label or t.scene: p for t in tests if (p := t.label_pattern()) is not None}
+        for key in row.values:
+            is_label = any(p.fullmatch(key) for p in columns.values())
+            if key in row.paper_columns and is_label:
+                raise ValueError(f"{where}: key 'paper_columns' lists '{key}', which is a column label of the protocol")
+            if not (is_label or key == AVG or key in row.paper_columns):
+                labels = ", ".join(columns) or "none fixed"
+                raise ValueError(f"{where}: key 'values.{key}' is neither a column label ({labels}) nor {AVG} nor listed in 'paper_columns'")
 
 
 def shipped_protocols() -> list[str]:

@@ -3,21 +3,16 @@
 A protocol file lists them as `[[published]]` tables (see docs/published.md). Each `PublishedRow` is one
 method's row of one metric block of one paper table: its values keyed by the protocol's column labels
 (`C->F`, `RG-1`, `fr1`, ...), `AVG` for the table's average column, or paper-only columns the row declares
-in `paper_columns` (e.g. the runtime table's `SAM`). `check_published` ties the rows to the protocol's
-cells and labels; `select` picks rows for a report.
+in `paper_columns` (e.g. the runtime table's `SAM`); `select` picks rows for a report. The protocol ties
+the rows to its cells and labels (`i2pbench.protocol.check_published`).
 """
 
 from __future__ import annotations
 
 import math
 import re
-import string
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from .protocol import Cell, TestSet
 
 AVG = "AVG"  # the key of a table's average column: the mean over the row's test columns
 
@@ -87,42 +82,6 @@ class PublishedRow:
         """A short name of the row for messages: method, table, metric, cell and dataset."""
         where = "".join(f", {k} '{v}'" for k, v in (("cell", self.cell), ("dataset", self.dataset)) if v)
         return f"{self.method} / {self.table} / {self.metric}{where}"
-
-
-def _label_pattern(test: TestSet) -> re.Pattern[str] | None:
-    """The column labels a test set can produce, as a regex (`SE-{n}` -> `SE-[0-9]+`); None for a test
-    set of every scene without a label (its columns are whatever scenes the data has)."""
-    if test.scene:
-        return re.compile(re.escape(test.label_of(test.scene, 1)))
-    if not test.label:
-        return None
-    fields = {"n": "[0-9]+", "scene": ".+"}
-    return re.compile("".join(re.escape(literal) + fields.get(name or "", "") for literal, name, _, _ in string.Formatter().parse(test.label)))
-
-
-def check_published(rows: Sequence[PublishedRow], cells: Sequence[Cell]) -> None:
-    """Raise ValueError naming the row (`published[k]`) and the key for a row whose cell or dataset the
-    protocol lacks, or whose value key is neither a label of the row's test columns, nor AVG, nor one of
-    the row's `paper_columns` (a paper-only column may not shadow a protocol label either)."""
-    by_name = {c.name: c for c in cells}
-    for k, row in enumerate(rows):
-        where = f"published[{k}] ({row.describe()})"
-        if row.cell and row.cell not in by_name:
-            raise ValueError(f"{where}: unknown cell '{row.cell}'; the protocol's cells: {', '.join(by_name)}")
-        tests = [t for c in cells if row.cell in ("", c.name) for t in c.test]
-        if row.dataset:
-            datasets = sorted({t.dataset for t in tests})
-            if row.dataset not in datasets:
-                raise ValueError(f"{where}: key 'dataset': '{row.dataset}' is not tested there; datasets: {', '.join(datasets)}")
-            tests = [t for t in tests if t.dataset == row.dataset]
-        columns = {t.label or t.scene: p for t in tests if (p := _label_pattern(t)) is not None}
-        for key in row.values:
-            is_label = any(p.fullmatch(key) for p in columns.values())
-            if key in row.paper_columns and is_label:
-                raise ValueError(f"{where}: key 'paper_columns' lists '{key}', which is a column label of the protocol")
-            if not (is_label or key == AVG or key in row.paper_columns):
-                labels = ", ".join(columns) or "none fixed"
-                raise ValueError(f"{where}: key 'values.{key}' is neither a column label ({labels}) nor {AVG} nor listed in 'paper_columns'")
 
 
 def select(rows: Iterable[PublishedRow], table: str | None = None, cell: str | None = None, metric: str | None = None, dataset: str | None = None, method: str | None = None) -> list[PublishedRow]:

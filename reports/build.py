@@ -11,7 +11,7 @@ from .figures import all_figures
 from .latex import render_latex
 from .markdown import render_markdown
 from .run_data import load_run
-from .tables import all_tables
+from .contents import all_tables
 
 FORMATS = ("latex", "markdown", "csv")
 

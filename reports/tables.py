@@ -381,16 +381,6 @@ def runtime_table(run: RunData) -> Table:
     return _table(run, "runtime", "Runtime per stage", note + captions.environment(run), [Block("Time (ms)", columns, rows)], ("runtime_s",), set())
 
 
-def all_tables(run: RunData) -> list[Table]:
-    """Every table a report writes, in the paper's order."""
-    from .ablations import ablation_tables  # they build on this module's pieces
-    from .runtime import paper_runtime_table
-
-    stats = SceneStats(run)
-    tables = [cross_scene_table(run, stats), per_dataset_table(run, stats), *compact_tables(run, stats), *ablation_tables(run, stats), *pose_error_tables(run, stats)]
-    return tables + [runtime_table(run), *paper_runtime_table(run)]
-
-
 def _metric_label(metric: str) -> str:
     unit = UNITS.get(metric)
     return f"{metric}/{unit}" if unit else metric

@@ -21,7 +21,7 @@ from i2pbench.protocol import load_protocol
 from i2pbench.reports.latex import render_latex
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import load_run
-from i2pbench.reports.tables import all_tables
+from i2pbench.reports.contents import all_tables
 from i2pbench.runplan import resolve_methods
 from i2pbench.summary import run_summary
 

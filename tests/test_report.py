@@ -14,11 +14,12 @@ from report_fixtures import EVAL, block_values, cell_entry, row, write_run
 from i2pbench.geometry import invert
 from i2pbench.predictions import Prediction, write_predictions
 from i2pbench.reports.build import parse_formats, write_report
+from i2pbench.reports.contents import all_tables
 from i2pbench.reports.figures import recall_at, rr_vs_prior_noise, rr_vs_threshold
 from i2pbench.reports.latex import escape, render_latex
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import RunFormatError, load_run
-from i2pbench.reports.tables import SceneStats, all_tables, cross_scene_table, per_dataset_table, pose_error_tables, runtime_table
+from i2pbench.reports.tables import SceneStats, cross_scene_table, per_dataset_table, pose_error_tables, runtime_table
 from i2pbench.runfiles import RunFiles
 
 

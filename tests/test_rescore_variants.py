@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from i2pbench.cli import app
 from i2pbench.protocol import load_protocol
 from i2pbench.reports.run_data import load_run
-from i2pbench.reports.tables import all_tables
+from i2pbench.reports.contents import all_tables
 from i2pbench.runner import run_benchmark
 
 
