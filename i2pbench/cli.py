@@ -38,7 +38,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
-    rich_markup_mode="markdown",  # a docstring's paragraphs are re-flowed to the terminal
+    rich_markup_mode="markdown",  # paragraphs re-flowed to the terminal; `code` (paths with <placeholders>) stays literal
 )
 
 for _panel, _commands in PANELS.items():

@@ -9,9 +9,9 @@ from i2pbench.errors import ConfigError
 
 from .figures import all_figures
 from .latex import render_latex
-from .markdown import render_markdown
-from .run_data import load_run
+from .markdown import render_document, render_markdown
 from .contents import all_tables
+from .run_data import load_run
 
 FORMATS = ("latex", "markdown", "csv")
 
@@ -62,8 +62,7 @@ def write_report(run_dir: str | Path, out: str | Path, formats: tuple[str, ...] 
         files.documents.append(_write(out / "tables.tex", "\n".join(rendered["latex"])))
     if rendered["markdown"]:
         pictures = [f"![{p.stem}](figures/{p.name})" for p in files.figures]
-        header = f"# Report of {run.root}\n\n"
-        files.documents.append(_write(out / "report.md", header + "\n".join(rendered["markdown"]) + "\n" + "\n\n".join(pictures) + "\n"))
+        files.documents.append(_write(out / "report.md", render_document(f"Report of {run.root}", tables, pictures)))
     return files
 
 

@@ -1,6 +1,7 @@
-"""What every table's caption and footnotes say besides its own note: samples per method, the pose
-prior, the segmentation the data was made with (against the paper's FastSAM / SAM3D), the metric
-variant in force, the metric definitions as the run's summary.json states them, and the marks."""
+"""What a report says besides each table's own one-line caption: the run's settings, stated once for all
+tables (`settings`: the protocol, samples per method, the pose prior, the segmentation the data was made
+with against the paper's FastSAM / SAM3D, the metric variant, the versions), the metric definitions as
+the run's summary.json states them, and the marks."""
 
 from __future__ import annotations
 
@@ -22,11 +23,26 @@ SAM_SEGMENTERS = {"sam", "mobile_sam"}
 PAPER_SEGMENTATION = "the paper segments images with FastSAM and the map with SAM3D, i.e. SAM-segmented RGB-D frames fused into the cloud"
 
 
-def caption(run: RunData, note: str) -> str:
-    """A table's own note, the samples per method (main prior), the prior, the segmentation and the variant."""
+def settings(run: RunData) -> dict[str, str]:
+    """The run's settings every table shares, by name: the report states them once."""
     n = run.main.groupby("method").size()
-    counts = ", ".join(f"{m}: {int(n[m])}" for m in run.methods if m in n)
-    return f"{note} Samples per method: {counts}. {prior_text(run)} {segmentation_text(run)} Metrics: {variant(run)}"
+    out = {
+        "Protocol": protocol_text(run),
+        "Samples per method": ", ".join(f"{m}: {int(n[m])}" for m in run.methods if m in n) + " (main prior level).",
+        "Pose prior": prior_text(run),
+        "Segmentation": segmentation_text(run),
+        "Metrics": variant(run),
+    }
+    versions = ", ".join(f"{k} {v}" for k, v in run.config.get("versions", {}).items())
+    return out | ({"Versions": versions + "."} if versions else {})
+
+
+def protocol_text(run: RunData) -> str:
+    """`name (its table): description`, as the run's summary.json records the protocol."""
+    protocol = run.summary.get("protocol", {})
+    name = protocol.get("name") or "not recorded"
+    table = f" ({protocol['table']})" if protocol.get("table") else ""
+    return f"{name}{table}" + (f": {protocol['description']}" if protocol.get("description") else ".")
 
 
 def variant(run: RunData) -> str:
@@ -38,8 +54,8 @@ def prior_text(run: RunData) -> str:
     """The pose prior of the tables (the main level)."""
     prior = run.prior
     if not prior:
-        return "Pose prior: not recorded."
-    return f"Pose prior: the GT pose perturbed by exactly {prior['rotation_deg']:g}° about a random axis and {prior['translation_m'] * 100:g} cm in a random direction per sample."
+        return "not recorded."
+    return f"the GT pose perturbed by exactly {prior['rotation_deg']:g}° about a random axis and {prior['translation_m'] * 100:g} cm in a random direction per sample."
 
 
 def segmentation_text(run: RunData) -> str:
@@ -48,11 +64,11 @@ def segmentation_text(run: RunData) -> str:
     by_dataset = run.segmentation()
     used = {r["segmenter"] for records in by_dataset.values() for r in records if r}
     if not used:
-        return f"Segmentation: the data has none ({PAPER_SEGMENTATION})."
+        return f"the data has none ({PAPER_SEGMENTATION})."
     parts = [f"{dataset}: " + " | ".join(_record_text(r) for r in records) for dataset, records in by_dataset.items()]
     others = sorted(used - SAM_SEGMENTERS)
     verdict = f"this data used {', '.join(others)}, not a SAM model" if others else "this data used a SAM model (not FastSAM) with SAM3D-style fusion"
-    return f"Segmentation ({PAPER_SEGMENTATION}; {verdict}): " + "; ".join(parts) + "."
+    return f"{verdict} ({PAPER_SEGMENTATION}): " + "; ".join(parts) + "."
 
 
 def _record_text(record: dict[str, Any] | None) -> str:
@@ -78,12 +94,6 @@ def definitions(run: RunData, metrics: tuple[str, ...]) -> dict[str, str]:
     shown = [*metrics, *(CONTEXT_DEFINITIONS if set(metrics) & POSE_METRICS else ())]
     found = {name: str(stated[name]) for name in shown if name in stated}
     return found or {"definitions": "not recorded in this run's summary.json"}
-
-
-def environment(run: RunData) -> str:
-    versions = run.config.get("versions", {})
-    text = ", ".join(f"{k} {v}" for k, v in versions.items())
-    return f" Versions: {text}." if text else ""
 
 
 def marks(run: RunData, rows: list[Row]) -> tuple[list[str], list[str]]:

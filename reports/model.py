@@ -114,8 +114,9 @@ class Block:
 
 @dataclass
 class Table:
-    """A titled table with a caption, the definitions of its metrics, footnotes and any warnings (every
-    rendering shows all of them)."""
+    """A titled table with its own one-line caption (what only this table is), the definitions of its
+    metrics, footnotes, any warnings and the run's settings it shares with every table (every rendering
+    shows all of them; a document of several tables states the shared ones once)."""
 
     name: str
     title: str
@@ -124,6 +125,7 @@ class Table:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     definitions: dict[str, str] = field(default_factory=dict)  # metric -> definition, from summary.json
+    settings: dict[str, str] = field(default_factory=dict)  # the run's settings (`captions.settings`), by name
 
     def to_frame(self) -> pd.DataFrame:
         """Long form: one row per (block, row, value or delta column) with the value, whether it is the

@@ -164,7 +164,7 @@ def _table(run: RunData, name: str, title: str, note: str, blocks: list[Block], 
     if papers:
         title += " (with the rows " + ", ".join(sorted(papers)) + " prints)"
     rows = [r for b in blocks for r in b.rows]
-    return Table(name, title, captions.caption(run, note), blocks, *captions.marks(run, rows), captions.definitions(run, metrics))
+    return Table(name, title, note, blocks, *captions.marks(run, rows), captions.definitions(run, metrics), captions.settings(run))
 
 
 def _scene_rows(run: RunData, stats: SceneStats, cell: str, dataset: str, metric: str, scenes: list[str]) -> list[Row]:
@@ -378,7 +378,7 @@ def runtime_table(run: RunData) -> Table:
         "All = predict + pose; FPS = 1000 / All. The first call of each worker (loading, warm-up) is timed apart "
         "(first call) and left out of the other columns."
     )
-    return _table(run, "runtime", "Runtime per stage", note + captions.environment(run), [Block("Time (ms)", columns, rows)], ("runtime_s",), set())
+    return _table(run, "runtime", "Runtime per stage", note, [Block("Time (ms)", columns, rows)], ("runtime_s",), set())
 
 
 def _metric_label(metric: str) -> str:

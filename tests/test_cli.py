@@ -60,3 +60,9 @@ def test_importing_the_cli_imports_no_heavy_library():
 def test_a_dataset_prepare_help_still_lists_its_own_options():
     text = cli("prepare", "kitti", "--help")
     assert "--camera" in text and "--fuse-scans" in text and "--raw" in text
+
+
+def test_help_shows_placeholders_and_brackets_literally():
+    wide = {**os.environ, "COLUMNS": "250"}
+    run = subprocess.run([sys.executable, "-m", "i2pbench.cli", "run", "--help"], capture_output=True, text=True, env=wide, timeout=120).stdout
+    assert "DATA/<dataset>/<scene>/part-*.parquet" in run and "a [variants] label" in run  # neither markup nor tags eaten

@@ -16,7 +16,7 @@ from i2pbench.reports.captions import segmentation_text
 from i2pbench.reports.latex import render_latex
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import load_run
-from i2pbench.reports.tables import all_tables
+from i2pbench.reports.contents import all_tables
 
 
 def _tables(run_dir):
@@ -208,10 +208,10 @@ def test_captions_name_the_prior_segmentation_and_variant(tmp_path):
     (data / "manifest.json").write_text(json.dumps(manifest))
     text = segmentation_text(load_run(tmp_path / "run"))
     assert "this data used a SAM model" in text and "points_per_side=8" in text and "max_frames=5" in text
-    for table in all_tables(load_run(tmp_path / "run")):
-        assert "Pose prior: the GT pose perturbed by exactly 5° about a random axis and 10 cm" in table.caption
-        assert "Segmentation (the paper segments images with FastSAM" in table.caption
-        assert "Metrics: 2D3D-MATR definitions" in table.caption
+    for table in all_tables(load_run(tmp_path / "run")):  # the settings every table shares, stated once by report.md
+        assert table.settings["Pose prior"].startswith("the GT pose perturbed by exactly 5° about a random axis and 10 cm")
+        assert "(the paper segments images with FastSAM" in table.settings["Segmentation"]
+        assert table.settings["Metrics"].startswith("2D3D-MATR definitions")
 
 
 @pytest.mark.parametrize("name", ["7scenes-cross-scene", "cross-dataset", "kitti-finetune", "rgbdv2-standard", "ablation-office"])

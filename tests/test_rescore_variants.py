@@ -58,7 +58,7 @@ def test_report_captions_show_the_variant_after_a_rescore(run_dir):
     assert cli.exit_code == 0, cli.output
     run = load_run(run_dir)
     for table in all_tables(run):
-        assert "rre_definition = euler_sum" in table.caption and "averaging = pairs" in table.caption
+        assert "rre_definition = euler_sum" in table.settings["Metrics"] and "averaging = pairs" in table.settings["Metrics"]
     cross = next(t for t in all_tables(run) if t.name == "cross_scene")
     assert "AVG: the mean over all test pairs" in cross.caption
     assert run.protocol_eval_config().rre_definition == "geodesic"  # the protocol's own settings stay as run

@@ -18,7 +18,7 @@ def main(
     to: Optional[Path] = typer.Option(None, "--to", help="Raw root to fill, the --raw of prepare; archives are kept in TO/downloads/."),
     scenes: Optional[str] = typer.Option(None, help="Comma-separated scenes: 7-Scenes scenes (chess,...) or TUM sequences (freiburg1_desk,...); default: all."),
     list_: bool = typer.Option(False, "--list", help="Show the scenes/sequences, their archives and sizes where known (recorded ones with --to)."),
-    base_url: Optional[str] = typer.Option(None, envvar="I2PBENCH_DOWNLOAD_BASE", help="Fetch every archive as BASE_URL/<archive name> instead of from its official host (a mirror)."),
+    base_url: Optional[str] = typer.Option(None, envvar="I2PBENCH_DOWNLOAD_BASE", help="Fetch every archive as `BASE_URL/<archive name>` instead of from its official host (a mirror)."),
     remove_archives: bool = typer.Option(False, help="Delete each archive once extracted (its checksum stays recorded)."),
     attempts: int = typer.Option(DEFAULTS.attempts, help="Transfers tried per archive; each resumes where the last broke off."),
     timeout: float = typer.Option(DEFAULTS.timeout, help="Seconds a connection may stay silent."),

@@ -59,7 +59,7 @@ def evaluation_overrides(options: dict[str, Any]) -> dict[str, Any]:
 
 
 def main(
-    data: Path = typer.Option(..., "--data", help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
+    data: Path = typer.Option(..., "--data", help="Data root (`DATA/<dataset>/<scene>/part-*.parquet`)."),
     predictions: Path = typer.Option(..., "--predictions", help="Predictions file (Parquet, format_version 1)."),
     out: Path = typer.Option(..., "--out", help="Folder for results.parquet and summary.json."),
     rr_threshold: Optional[float] = EVALUATION_OPTIONS["rr_threshold"],

@@ -12,7 +12,7 @@ DEFAULTS = MediaEncoding()
 
 
 def main(
-    data: Path = typer.Argument(..., help="Data root (DATA/<dataset>/<scene>/part-*.parquet)."),
+    data: Path = typer.Argument(..., help="Data root (`DATA/<dataset>/<scene>/part-*.parquet`)."),
     image_encoding: str = typer.Option(DEFAULTS.image, help="png, source, raw, raw-lz4 or raw-zstd (see docs/format.md)."),
     depth_encoding: str = typer.Option(DEFAULTS.depth, help="Encoding of depth and seg2d maps (same choices)."),
 ) -> None:

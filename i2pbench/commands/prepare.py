@@ -21,7 +21,7 @@ from . import domain_errors
 
 
 def _common(raw: Path = typer.Option(..., "--raw", help="Root of the raw dataset in its native layout."),
-            out: Path = typer.Option(..., "--out", help="Data root; samples go to OUT/<dataset>/<scene>/part-*.parquet."),
+            out: Path = typer.Option(..., "--out", help="Data root; samples go to `OUT/<dataset>/<scene>/part-*.parquet`."),
             scenes: Optional[str] = typer.Option(None, "--scenes", help="Comma-separated scenes to convert (default: every scene found)."),
             overwrite: bool = typer.Option(False, "--overwrite", help="Redo scenes already prepared (and allow changed parameters)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress bars.")) -> None:  # fmt: skip

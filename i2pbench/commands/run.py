@@ -1,4 +1,5 @@
-"""`i2pbench run --protocol P --methods a,b --data DATA --out RUN`: the benchmark matrix."""
+"""`i2pbench run --protocol P --methods a,b --data DATA --out RUN` (or `--test DATASET/SCENE` instead of
+--protocol: the generic protocol): the benchmark matrix."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from typing import Any, Optional
 
 import typer
 
-PROTOCOL_HELP = "Shipped protocol name (7scenes-cross-scene, cross-dataset, kitti-finetune, rgbdv2-standard, ablation-office, demo) or a path to a TOML file (with a '/' or a .toml suffix)."
+PROTOCOL_HELP = "Shipped protocol (7scenes-cross-scene, cross-dataset, kitti-finetune, rgbdv2-standard, ablation-office, demo) or a TOML path; leave it out for the generic protocol (--test)."
+TEST_HELP = "Generic protocol: test DATASET/SCENE or every test-split scene of DATASET (repeatable; default: every dataset of --data)."
 METHODS_HELP = "Comma-separated method rows: a method name, a [variants] label of the protocol, or LABEL=METHOD{key = value, ...} (e.g. 'matr,matr-top500=matr{topk = 500}')."
 EXECUTOR_HELP = "local (in this process), process (a pool of --workers processes) or ray (Ray tasks; --address joins a cluster)."
 
@@ -28,14 +30,23 @@ def parse_sweep(text: str) -> list[tuple[float, float]]:
     return [parse_noise(level, "--prior-sweep") for level in text.split(";") if level.strip()]
 
 
-def load_run_inputs(protocol: str, methods: str, sets: list[str] | None, max_samples: Optional[int], prior_noise: Optional[str], prior_sweep: Optional[str]) -> tuple[Any, list, dict]:
-    """The protocol with CLI overrides applied, the method rows and the per-row config overrides."""
+def load_run_inputs(protocol: Optional[str], tests: Optional[list[str]], data: dict[str, Path], methods: str, sets: list[str] | None, max_samples: Optional[int] = None,
+                    prior_noise: Optional[str] = None, prior_sweep: Optional[str] = None, rr_threshold: Optional[float] = None) -> tuple[Any, list, dict]:
+    """The protocol (a shipped or user file, or the generic one of `--test` over the default data) with
+    the CLI overrides applied, the method rows and the per-row config overrides."""
+    import dataclasses
+
     from ..config import parse_assignments
     from ..errors import ConfigError
+    from ..generic_protocol import generic_protocol
     from ..protocol import PriorNoise, load_protocol
-    from ..runplan import parse_method_rows
+    from ..runplan import DEFAULT_DATA, parse_method_rows
 
-    proto = load_protocol(protocol)
+    if protocol is not None and tests:
+        raise ConfigError("--test builds the generic protocol: give --protocol or --test, not both")
+    if protocol is None and DEFAULT_DATA not in data:
+        raise ConfigError("without --protocol, the generic protocol tests the unnamed --data root: give one")
+    proto = load_protocol(protocol) if protocol is not None else generic_protocol(data[DEFAULT_DATA], [t for value in tests or [] for t in value.split(",") if t.strip()])
     try:
         noise = PriorNoise(*parse_noise(prior_noise, "--prior-noise")) if prior_noise is not None else None
     except ValueError as exc:
@@ -44,10 +55,15 @@ def load_run_inputs(protocol: str, methods: str, sets: list[str] | None, max_sam
     if max_samples is not None and max_samples < 1:
         raise ConfigError("--max-samples must be at least 1")
     proto = proto.with_options(prior=noise, sweep=sweep, max_per_scene=max_samples)
+    if rr_threshold is not None:
+        try:
+            proto = dataclasses.replace(proto, evaluation=dataclasses.replace(proto.evaluation, rr_threshold=rr_threshold))
+        except ValueError as exc:
+            raise ConfigError(f"--rr-threshold: {exc}") from None
     return proto, parse_method_rows(methods), parse_assignments(sets or [])
 
 
-DATA_HELP = "Data root (DATA/<dataset>/<scene>/part-*.parquet), or a named data variant NAME=ROOT (repeatable) for cells and rows that ask for one; an unnamed root is the default."
+DATA_HELP = "Data root (`DATA/<dataset>/<scene>/part-*.parquet`), or a named data variant NAME=ROOT (repeatable) for cells and rows that ask for one; an unnamed root is the default."
 
 
 def parse_data(values: list[str]) -> dict[str, Path]:
@@ -105,7 +121,8 @@ def print_summary(summary: dict[str, Any]) -> None:
 
 
 def main(
-    protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
+    protocol: Optional[str] = typer.Option(None, "--protocol", help=PROTOCOL_HELP),
+    test: Optional[list[str]] = typer.Option(None, "--test", help=TEST_HELP),
     methods: str = typer.Option(..., "--methods", help=METHODS_HELP),
     data: list[str] = typer.Option(..., "--data", help=DATA_HELP),
     out: Path = typer.Option(..., "--out", help="The RUN folder (created; a rerun resumes it)."),
@@ -116,22 +133,25 @@ def main(
     max_samples: Optional[int] = typer.Option(None, "--max-samples", help="Cap on samples per test scene (evenly spaced), for quick runs."),
     prior_noise: Optional[str] = typer.Option(None, "--prior-noise", help="Override the main pose-prior noise: ROT_DEG,TRANS_M, e.g. 10,0.2."),
     prior_sweep: Optional[str] = typer.Option(None, "--prior-sweep", help="Override the sweep levels: 'R,T;R,T;...' ('none' = no sweep)."),
+    rr_threshold: Optional[float] = typer.Option(None, "--rr-threshold", help="Override the protocol's RR threshold (metres of RMSE; the generic protocol's is 0.05)."),
     set_: Optional[list[str]] = typer.Option(None, "--set", help="Method row config value LABEL.KEY=VALUE (TOML literal; repeatable), e.g. oracle.outlier_ratio=0.5."),
     device: str = typer.Option("cpu", "--device", help="Torch device handed to learned methods (cpu, cuda, cuda:1)."),
     models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models); models are reused by their training key and never deleted by --overwrite."),
     in_process: bool = typer.Option(False, "--in-process", help="Debugging: run methods in this process instead of isolated workers; every result is marked as not isolated."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Run a protocol's benchmark matrix: train, predict, score.
+    """Benchmark methods under a protocol, or on the --test scenes of any data.
 
     The matrix is method row x cell x test scene x prior level: train where a method needs it, predict
-    (each job's raw answers stored), then score. Writes RUN/results.parquet (one
+    (each job's raw answers stored), then score. Without --protocol the generic protocol runs: one cell
+    per tested dataset, trained on its train split, prior --prior-noise (default 10 deg, 0.2 m). Writes RUN/results.parquet (one
     row per sample), RUN/summary.json (per method row and cell) and RUN/config.json; finished jobs are
     skipped on a rerun, and a changed evaluation setting only re-scores."""
     from ..runner import run_benchmark
 
-    proto, rows, overrides = load_run_inputs(protocol, methods, set_, max_samples, prior_noise, prior_sweep)
-    result = run_benchmark(proto, parse_data(data), out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
+    roots = parse_data(data)
+    proto, rows, overrides = load_run_inputs(protocol, test, roots, methods, set_, max_samples, prior_noise, prior_sweep, rr_threshold)
+    result = run_benchmark(proto, roots, out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
     print_summary(result.summary)
     for model, message in result.fits_failed.items():
         typer.secho(f"training failed ({model}): {message}", fg="red")

@@ -11,7 +11,7 @@ from .run import EXECUTOR_HELP
 
 
 def main(
-    data: Path = typer.Argument(..., help="Data root (holds <dataset>/manifest.json and <dataset>/<scene>/part-*.parquet)."),
+    data: Path = typer.Argument(..., help="Data root (holds `<dataset>/manifest.json` and `<dataset>/<scene>/part-*.parquet`)."),
     segmenter: str = typer.Option("felzenszwalb", "--segmenter", help="felzenszwalb, slic, sam, mobile_sam, masks or oracle."),
     dataset: Optional[list[str]] = typer.Option(None, "--dataset", help="Only these datasets (repeatable)."),
     raw: Optional[Path] = typer.Option(None, "--raw", help="Raw root of the dataset: reload the frames fused into each cloud (else each sample's own image and depth are the only frame)."),

@@ -7,14 +7,15 @@ from typing import Optional
 
 import typer
 
-from .run import DATA_HELP, EXECUTOR_HELP, METHODS_HELP, PROTOCOL_HELP, executor_config, load_run_inputs, parse_data
+from .run import DATA_HELP, EXECUTOR_HELP, METHODS_HELP, PROTOCOL_HELP, TEST_HELP, executor_config, load_run_inputs, parse_data
 
 
 def main(
-    protocol: str = typer.Option(..., "--protocol", help=PROTOCOL_HELP),
+    protocol: Optional[str] = typer.Option(None, "--protocol", help=PROTOCOL_HELP),
+    test: Optional[list[str]] = typer.Option(None, "--test", help=TEST_HELP),
     methods: str = typer.Option(..., "--methods", help=METHODS_HELP),
     data: list[str] = typer.Option(..., "--data", help=DATA_HELP),
-    out: Path = typer.Option(..., "--out", help="The RUN folder; models go to RUN/models/<method>/<key>/ unless --models says otherwise."),
+    out: Path = typer.Option(..., "--out", help="The RUN folder; models go to `RUN/models/<method>/<key>/` unless --models says otherwise."),
     executor: str = typer.Option("local", "--executor", help=EXECUTOR_HELP),
     workers: int = typer.Option(1, "--workers", help="Worker processes (process), or CPUs of the private local Ray (ray)."),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (with --executor ray)."),
@@ -31,8 +32,9 @@ def main(
     resumes from its last checkpoint."""
     from ..runner import run_benchmark
 
-    proto, rows, overrides = load_run_inputs(protocol, methods, set_, None, None, None)
-    result = run_benchmark(proto, parse_data(data), out, rows, overrides, executor=executor_config(executor, workers, address), device=device, fit_only=True, progress=progress, models=models, isolated=not in_process)
+    roots = parse_data(data)
+    proto, rows, overrides = load_run_inputs(protocol, test, roots, methods, set_)
+    result = run_benchmark(proto, roots, out, rows, overrides, executor=executor_config(executor, workers, address), device=device, fit_only=True, progress=progress, models=models, isolated=not in_process)
     for model, message in result.fits_failed.items():
         typer.secho(f"training failed ({model}): {message}", fg="red")
     typer.echo(f"models: {result.fits_run} trained, {result.fits_skipped} already trained, {len(result.fits_failed)} failed, under {models or out / 'models'}")

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 
-def main(data: Path = typer.Argument(..., help="Data root (DATA/<dataset>/<scene>/part-*.parquet) or one part file.")) -> None:
+def main(data: Path = typer.Argument(..., help="Data root (`DATA/<dataset>/<scene>/part-*.parquet`) or one part file.")) -> None:
     """Check a data root: schema, GT, overlap and manifest hashes.
 
     Checks every part: schema, lengths, finite poses, non-empty clouds, sane intrinsics, overlap
