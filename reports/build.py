@@ -8,10 +8,11 @@ from pathlib import Path
 from i2pbench.errors import ConfigError
 
 from .figures import all_figures
+from .html import render_html
 from .latex import render_latex
 from .markdown import render_document, render_markdown
 from .contents import all_tables
-from .run_data import load_run
+from .run_data import compared_samples, load_run
 
 FORMATS = ("latex", "markdown", "csv")
 
@@ -36,7 +37,8 @@ def parse_formats(text: str) -> tuple[str, ...]:
 
 def write_report(run_dir: str | Path, out: str | Path, formats: tuple[str, ...] = FORMATS, figures: bool = True) -> ReportFiles:
     """Write `out/tables/<table>.{tex,md,csv}`, `out/report.md` (all Markdown tables and the figures),
-    `out/tables.tex` (all LaTeX tables) and `out/figures/*.png`."""
+    `out/tables.tex` (all LaTeX tables), `out/figures/*.png` and `out/report.html` (everything in one
+    self-contained page)."""
     run = load_run(run_dir)
     out = Path(out)
     (out / "tables").mkdir(parents=True, exist_ok=True)
@@ -63,6 +65,8 @@ def write_report(run_dir: str | Path, out: str | Path, formats: tuple[str, ...] 
     if rendered["markdown"]:
         pictures = [f"![{p.stem}](figures/{p.name})" for p in files.figures]
         files.documents.append(_write(out / "report.md", render_document(f"Report of {run.root}", tables, pictures)))
+    samples = compared_samples(run) if files.figures and run.data_root is not None else []
+    files.documents.append(_write(out / "report.html", render_html(f"Report of {run.root}", tables, files.figures, samples)))
     return files
 
 

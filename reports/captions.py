@@ -17,7 +17,7 @@ from .run_data import RunData
 
 # Metrics scored from an estimated pose; their captions also carry how the pose was estimated.
 POSE_METRICS = {"RR", "RMSE", "RRE", "RTE"}
-CONTEXT_DEFINITIONS = ("pose", "prior", "averaging")
+CONTEXT_DEFINITIONS = ("pose", "averaging")  # the prior is a setting (`settings`), stated there once
 # 2D segmenters of the SAM family (the paper: FastSAM for images, SAM3D fusion for the map).
 SAM_SEGMENTERS = {"sam", "mobile_sam"}
 PAPER_SEGMENTATION = "the paper segments images with FastSAM and the map with SAM3D, i.e. SAM-segmented RGB-D frames fused into the cloud"
