@@ -64,5 +64,5 @@ def test_a_dataset_prepare_help_still_lists_its_own_options():
 
 def test_help_shows_placeholders_and_brackets_literally():
     wide = {**os.environ, "COLUMNS": "250"}
-    run = subprocess.run([sys.executable, "-m", "i2pbench.cli", "run", "--help"], capture_output=True, text=True, env=wide, timeout=120).stdout
-    assert "DATA/<dataset>/<scene>/part-*.parquet" in run and "a [variants] label" in run  # neither markup nor tags eaten
+    run, evaluate = (subprocess.run([sys.executable, "-m", "i2pbench.cli", name, "--help"], capture_output=True, text=True, env=wide, timeout=120).stdout for name in ("run", "evaluate"))
+    assert "a [variants] label" in run and "DATA/<dataset>/<scene>/part-*.parquet" in evaluate  # neither markup nor tags eaten

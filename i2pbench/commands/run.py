@@ -8,10 +8,10 @@ from typing import Any, Optional
 
 import typer
 
-PROTOCOL_HELP = "Shipped protocol (7scenes-cross-scene, cross-dataset, kitti-finetune, rgbdv2-standard, ablation-office, demo) or a TOML path; leave it out for the generic protocol (--test)."
-TEST_HELP = "Generic protocol: test DATASET/SCENE or every test-split scene of DATASET (repeatable; default: every dataset of --data)."
-METHODS_HELP = "Comma-separated method rows: a method name, a [variants] label of the protocol, or LABEL=METHOD{key = value, ...} (e.g. 'matr,matr-top500=matr{topk = 500}')."
-EXECUTOR_HELP = "local (in this process), process (a pool of --workers processes) or ray (Ray tasks; --address joins a cluster)."
+PROTOCOL_HELP = "A shipped protocol (docs/protocols.md: demo, cross-dataset, ...) or a TOML file; none: --test."
+TEST_HELP = "No protocol: test DATASET/SCENE, or all of DATASET (repeatable; default: all data)."
+METHODS_HELP = "Method rows: NAME, a [variants] label or LABEL=METHOD{key = value}, comma-separated."
+EXECUTOR_HELP = "local (this process), process (--workers processes) or ray (Ray tasks)."
 
 
 def parse_noise(text: str, option: str) -> tuple[float, float]:
@@ -63,7 +63,7 @@ def load_run_inputs(protocol: Optional[str], tests: Optional[list[str]], data: d
     return proto, parse_method_rows(methods), parse_assignments(sets or [])
 
 
-DATA_HELP = "Data root (`DATA/<dataset>/<scene>/part-*.parquet`), or a named data variant NAME=ROOT (repeatable) for cells and rows that ask for one; an unnamed root is the default."
+DATA_HELP = "Data root, or a data variant NAME=ROOT for the cells that name one (repeatable)."
 
 
 def parse_data(values: list[str]) -> dict[str, Path]:
@@ -127,20 +127,20 @@ def main(
     data: list[str] = typer.Option(..., "--data", help=DATA_HELP),
     out: Path = typer.Option(..., "--out", help="The RUN folder (created; a rerun resumes it)."),
     executor: str = typer.Option("local", "--executor", help=EXECUTOR_HELP),
-    workers: int = typer.Option(1, "--workers", help="Worker processes (process), or CPUs of the private local Ray (ray)."),
-    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (with --executor ray); outputs must live on a shared file system."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of another configuration in RUN (jobs with an unchanged key are kept)."),
-    max_samples: Optional[int] = typer.Option(None, "--max-samples", help="Cap on samples per test scene (evenly spaced), for quick runs."),
-    prior_noise: Optional[str] = typer.Option(None, "--prior-noise", help="Override the main pose-prior noise: ROT_DEG,TRANS_M, e.g. 10,0.2."),
-    prior_sweep: Optional[str] = typer.Option(None, "--prior-sweep", help="Override the sweep levels: 'R,T;R,T;...' ('none' = no sweep)."),
-    rr_threshold: Optional[float] = typer.Option(None, "--rr-threshold", help="Override the protocol's RR threshold (metres of RMSE; the generic protocol's is 0.05)."),
-    set_: Optional[list[str]] = typer.Option(None, "--set", help="Method row config value LABEL.KEY=VALUE (TOML literal; repeatable), e.g. oracle.outlier_ratio=0.5."),
-    device: str = typer.Option("cpu", "--device", help="Torch device handed to learned methods (cpu, cuda, cuda:1)."),
-    models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models); models are reused by their training key and never deleted by --overwrite."),
-    in_process: bool = typer.Option(False, "--in-process", help="Debugging: run methods in this process instead of isolated workers; every result is marked as not isolated."),
+    workers: int = typer.Option(1, "--workers", help="Worker processes, or CPUs of a private local Ray."),
+    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (outputs on a shared file system)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace results of another configuration (unchanged jobs are kept)."),
+    max_samples: Optional[int] = typer.Option(None, "--max-samples", help="At most this many samples per test scene (evenly spaced)."),
+    prior_noise: Optional[str] = typer.Option(None, "--prior-noise", help="Main pose-prior noise ROT_DEG,TRANS_M, e.g. 10,0.2."),
+    prior_sweep: Optional[str] = typer.Option(None, "--prior-sweep", help="Prior sweep levels 'R,T;R,T;...' ('none': no sweep)."),
+    rr_threshold: Optional[float] = typer.Option(None, "--rr-threshold", help="RR threshold in metres of RMSE (generic protocol: 0.05)."),
+    set_: Optional[list[str]] = typer.Option(None, "--set", help="A row's config value LABEL.KEY=VALUE (TOML; repeatable)."),
+    device: str = typer.Option("cpu", "--device", help="Torch device of the learned methods (cpu, cuda, cuda:1)."),
+    models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models)."),
+    in_process: bool = typer.Option(False, "--in-process", help="Debugging: methods in this process, not isolated (marked)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Benchmark methods under a protocol, or on the --test scenes of any data.
+    """Benchmark methods under a protocol or on any data (--test).
 
     The matrix is method row x cell x test scene x prior level: train where a method needs it, predict
     (each job's raw answers stored), then score. Without --protocol the generic protocol runs: one cell
