@@ -57,4 +57,4 @@ def generic_protocol(data: Path, tests: Sequence[str] = ()) -> Protocol:
     named = ", ".join(f"{d}/{s}" for d, scenes in wanted.items() for s in scenes) or ""
     whole = ", ".join(d for d, scenes in wanted.items() if not scenes)
     tested = "; ".join(t for t in (named, f"every test-split scene of {whole}" if whole else "") if t)
-    return Protocol(name=GENERIC, cells=cells, table="generic protocol", description=f"Generic protocol (no protocol file): test {tested}; learned methods train on each dataset's train split.")
+    return Protocol(name=GENERIC, cells=cells, description=f"no protocol file (`run --test`): test {tested}; learned methods train on each dataset's train split.")

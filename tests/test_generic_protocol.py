@@ -58,7 +58,7 @@ def test_run_without_test_takes_every_test_scene_and_the_report_names_the_protoc
     assert [t["key"] for t in summary["protocol"]["tests"]["toy"]] == ["toy/a", "toy/b"]
     reported = CliRunner().invoke(app, ["report", str(tmp_path / "run"), "--no-figures"])
     assert reported.exit_code == 0, reported.output
-    assert "generic protocol" in (tmp_path / "run" / "report" / "report.md").read_text()
+    assert "- **Protocol**: generic: no protocol file (`run --test`): test every test-split scene of toy;" in (tmp_path / "run" / "report" / "report.md").read_text()
 
 
 def test_a_protocol_and_tests_together_are_refused(tmp_path):
