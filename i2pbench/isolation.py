@@ -4,9 +4,12 @@ A method (its `fit` and its `predict`) runs in a **worker process** that never h
 runner's objects, the data root or the RUN folder:
 - workers are forked from a **zygote**, a fresh interpreter started with a minimal `argv`, an environment
   without any variable that names the data root or the RUN folder, a scratch working directory outside
-  RUN, and the method modules already imported (so a worker starts in milliseconds);
-- each worker works in its own scratch folder; a trained model is copied in (hard links where possible)
-  and `fit` writes into a scratch model folder that the runner mirrors into the model store;
+  RUN, and the libraries the method modules import already imported (`zygote_preload`: a worker starts
+  in milliseconds; the method's own modules are imported by the worker, inside its sandbox);
+- each worker first enters its sandbox (`i2pbench.sandbox`: Landlock, resource limits) before any method
+  code runs, then works in its own scratch folder; a trained model is copied in (hard links where
+  possible) and `fit` writes into a scratch model folder that the runner mirrors into the model store;
+  `fit` asks the runner for each training sample over the socket (it never gets a path);
 - `predict` gets `view_fields` (the image, the cloud, intrinsics, segments, the depth only when the
   method declares it) and the prior over a socket; a fragment's cloud is sent once and cached by the
   worker for the next samples of that fragment;
@@ -18,9 +21,11 @@ runner's objects, the data root or the RUN folder:
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import hashlib
 import importlib
+import multiprocessing
 import os
 import shutil
 import signal
@@ -31,8 +36,9 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from multiprocessing.connection import Connection
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +47,7 @@ import numpy as np
 from .config import from_mapping
 from .executor import die_with_parent
 from .predictions import Prediction
+from .sandbox import Policy, SandboxLimits, enter, limit_note, make_policy
 
 CLOUD_FIELDS = ("points", "colors", "seg3d")
 
@@ -56,14 +63,38 @@ class MethodFailure(Exception):
 # ---------------------------------------------------------------- the worker side
 
 
+class PipedSamples:
+    """The training samples of a `fit` in its worker: sized, indexable and re-iterable like the runner's
+    `TrainSamples`; each sample is asked of the runner over the worker's socket (also from DataLoader
+    processes forked by the method: one request at a time)."""
+
+    def __init__(self, conn: Connection, count: int):
+        self.conn, self.count = conn, count
+        self.lock = multiprocessing.get_context("fork").Lock()
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, k: int) -> Any:
+        if not 0 <= k < self.count:
+            raise IndexError(f"training sample {k} of {self.count}")
+        with self.lock:
+            self.conn.send(("sample", k))
+            return self.conn.recv()
+
+    def __iter__(self):
+        return (self[k] for k in range(self.count))
+
+
 class _Worker:
-    """The loop of one forked worker: load the method, then answer fit/predict requests."""
+    """The loop of one forked worker: enter the sandbox, load the method, then answer fit/predict requests."""
 
     def __init__(self, conn: Connection):
         self.conn = conn
         self.method: Any = None
         self.cloud_key: str | None = None
         self.cloud: dict[str, Any] = {}
+        self.limits = SandboxLimits()
 
     def serve(self) -> None:
         while True:
@@ -78,7 +109,14 @@ class _Worker:
                 value = getattr(self, f"_{request[0]}")(*request[1:])
                 self.conn.send(("ok", value, time.perf_counter() - start))
             except BaseException as exc:  # SystemExit and KeyboardInterrupt inside a method are its failures
-                self.conn.send(("failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+                note, retire = limit_note(exc, self.limits)
+                self.conn.send(("failed", f"{type(exc).__name__}: {exc}{note}", traceback.format_exc(), retire))
+                if retire:
+                    return
+
+    def _confine(self, policy: Policy) -> None:
+        enter(policy)
+        self.limits = policy.limits
 
     def _load(self, spec: dict[str, Any], device: str, model_dir: str | None) -> None:
         module, _, qualname = spec["class"].partition(":")
@@ -87,10 +125,8 @@ class _Worker:
         if model_dir is not None:
             self.method.load(Path(model_dir))
 
-    def _fit(self, train_root: str, selections: list, fit_config: Any, workdir: str) -> None:
-        from .runplan import TrainSamples
-
-        self.method.fit(TrainSamples(train_root, selections), fit_config, Path(workdir))
+    def _fit(self, count: int, fit_config: Any, workdir: str) -> None:
+        self.method.fit(PipedSamples(self.conn, count), fit_config, Path(workdir))
 
     def _predict(self, fields: dict[str, Any], cloud_key: str, cloud: dict[str, Any] | None, prior: np.ndarray) -> dict[str, Any]:
         from .method import SampleView, synchronize
@@ -107,14 +143,14 @@ class _Worker:
 
 
 def _zygote_main(control_fd: int, preload: list[str]) -> None:
-    """The zygote: preload modules, then fork a worker for every socket the runner sends."""
+    """The zygote: preload libraries, then fork a worker for every socket the runner sends."""
     die_with_parent(os.getppid())
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
     for module in preload:
         try:
             importlib.import_module(module)
-        except Exception:  # a method module that fails to import fails in its worker, with the message
+        except Exception:  # a library that fails to import fails in the method's worker, with the message
             pass
     control = socket.socket(fileno=control_fd)
     while True:
@@ -141,6 +177,38 @@ def _zygote_main(control_fd: int, preload: list[str]) -> None:
 # ---------------------------------------------------------------- the runner side
 
 
+def _imported_names(files: Iterable[Path]) -> set[str]:
+    names: set[str] = set()
+    for file in files:
+        for node in ast.walk(ast.parse(file.read_text(), str(file))):
+            if isinstance(node, ast.Import):
+                names.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                names.add(node.module)
+    return names
+
+
+def zygote_preload(method_modules: Iterable[str]) -> tuple[str, ...]:
+    """What the zygote imports before forking workers: the modules that the (already imported) method
+    modules import from the Python installation or from i2pbench outside `i2pbench.methods`, never the
+    method modules themselves (their code runs in the worker, in its sandbox)."""
+    installed = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix})
+    names: set[str] = set()
+    for name in method_modules:
+        module = sys.modules[name]
+        folders = getattr(module, "__path__", None)
+        files = [p for folder in folders for p in Path(folder).rglob("*.py")] if folders else [Path(module.__file__)]
+        names |= _imported_names(files)
+
+    def trusted(name: str) -> bool:
+        if name.startswith("i2pbench.methods") or name not in sys.modules:
+            return False
+        origin = getattr(sys.modules[name], "__file__", None)
+        return name.split(".")[0] == "i2pbench" or (origin is not None and os.path.realpath(origin).startswith(installed))
+
+    return tuple(sorted(n for n in names if trusted(n)))
+
+
 def clean_environment(hidden: Iterable[str | os.PathLike]) -> dict[str, str]:
     """This process's environment without any variable whose value names one of the `hidden` paths."""
     needles = [str(Path(p).resolve()) for p in hidden] + [str(p) for p in hidden]
@@ -162,8 +230,10 @@ class Zygote:
         self.lock = threading.Lock()
 
     def fork(self) -> tuple[Connection, int, Path]:
-        """A new worker: its connection, its pid and its (empty) scratch folder."""
+        """A new worker: its connection, its pid and its scratch folder (with an empty `tmp`, its private
+        folder)."""
         folder = Path(tempfile.mkdtemp(prefix="worker-", dir=self.scratch))
+        (folder / "tmp").mkdir()
         ours, theirs = socket.socketpair()
         with self.lock:
             socket.send_fds(self.control, [str(folder).encode()], [theirs.fileno()])
@@ -207,11 +277,27 @@ def cloud_key(fields: dict[str, Any]) -> str:
     return digest.hexdigest()
 
 
+@dataclass(frozen=True)
+class Confinement:
+    """How a row's workers are sandboxed: the level (`i2pbench.sandbox`), the protocol's limits, the
+    paths they must not reach (data roots, RUN, model store) and what they read beyond the Python
+    installation (the method's modules and declared files)."""
+
+    level: str
+    limits: SandboxLimits = SandboxLimits()
+    hidden: tuple[str, ...] = ()
+    reads: tuple[str, ...] = ()
+
+    def policy(self, folder: Path, reads: Sequence[Path] = (), writes: Sequence[Path] = ()) -> Policy:
+        """The policy of a worker whose scratch folder is `folder`."""
+        return make_policy(self.level, self.limits, self.hidden, [*self.reads, *map(str, reads)], map(str, writes), folder / "tmp")
+
+
 class IsolatedMethod:
     """A method row living in a forked worker: `fit` and `predict` are sent to it (see the module docstring)."""
 
-    def __init__(self, zygote: Zygote, spec: dict[str, Any], device: str, model_dir: str | None):
-        self.zygote, self.spec, self.device, self.model_dir = zygote, spec, device, model_dir
+    def __init__(self, zygote: Zygote, spec: dict[str, Any], device: str, model_dir: str | None, confinement: Confinement):
+        self.zygote, self.spec, self.device, self.model_dir, self.confinement = zygote, spec, device, model_dir, confinement
         self.conn: Connection | None = None
         self.pid = 0
         self.folder: Path | None = None
@@ -233,26 +319,38 @@ class IsolatedMethod:
             model = folder / "model"
             copy_tree(Path(self.model_dir), model)
         try:
+            self._call(("confine", self.confinement.policy(folder, reads=[model] if model else [])), timeout=None)
             self._call(("load", self.spec, self.device, None if model is None else str(model)), timeout=None)
         except MethodFailure as exc:
             self.kill()
             self.load_error = MethodFailure(exc.kind, f"building or loading the method failed: {exc}")
             raise self.load_error from None
 
-    def _call(self, request: tuple, timeout: float | None) -> tuple[Any, float]:
+    def _call(self, request: tuple, timeout: float | None, samples: Sequence | None = None) -> tuple[Any, float]:
+        """Send a request and wait for its answer, meanwhile answering the worker's requests for
+        training `samples` (during `fit`)."""
         assert self.conn is not None
         self.conn.send(request)
-        if not self.conn.poll(timeout):
+        while True:
+            if not self.conn.poll(timeout):
+                self.kill()
+                raise MethodFailure("timeout", f"no answer within the time limit of {timeout:g} s")
+            try:
+                reply = self.conn.recv()
+            except EOFError:
+                self.kill()
+                limits = self.confinement.limits.described()
+                raise MethodFailure("method_error", "the method's worker process died" + (f" (the sandbox's limits: {limits})" if limits else "")) from None
+            if reply[0] != "sample" or samples is None:
+                break
+            k = reply[1]
+            self.conn.send(samples[k] if isinstance(k, int) and 0 <= k < len(samples) else None)
+        if reply[0] == "ok" and len(reply) == 3:
+            return reply[1], reply[2]
+        failed = reply[0] == "failed" and len(reply) == 4
+        if not failed or reply[3]:  # a garbled answer, or a limit hit that it cannot recover from
             self.kill()
-            raise MethodFailure("timeout", f"no answer within the time limit of {timeout:g} s")
-        try:
-            reply = self.conn.recv()
-        except EOFError:
-            self.kill()
-            raise MethodFailure("method_error", "the method's worker process died") from None
-        if reply[0] == "failed":
-            raise MethodFailure("method_error", reply[1])
-        return reply[1], reply[2]
+        raise MethodFailure("method_error", str(reply[1]) if failed else f"the worker answered {str(reply[0])[:40]!r}, not a result")
 
     def predict(self, fields: dict[str, Any], prior: np.ndarray, time_limit_s: float) -> tuple[Prediction, float]:
         """The method's prediction for one view (as `view_fields`) and the worker's seconds in `predict`."""
@@ -265,16 +363,20 @@ class IsolatedMethod:
         self.sent_cloud = key
         return Prediction(**value), seconds
 
-    def fit(self, train_root: str, selections: list, fit_config: Any, model_store: Path, sync_every_s: float = 2.0) -> None:
-        """Train in the worker's scratch model folder, starting from what the store holds (resume), and
-        mirror that folder into `model_store` while it trains and when it is done."""
+    def fit(self, samples: Sequence, fit_config: Any, model_store: Path, sync_every_s: float = 2.0) -> None:
+        """Train on `samples` (sent to the worker one by one as it asks) in the worker's scratch model
+        folder, starting from what the store holds (resume), and mirror that folder into `model_store`
+        while it trains and when it is done."""
         folder = self._fork()
         scratch_model = folder / "model"
         scratch_model.mkdir()
         copy_tree(model_store, scratch_model)
+        reads = []
         if fit_config.init_from is not None:  # the start model, copied in: the worker never sees the store
             copy_tree(Path(fit_config.init_from), folder / "init")
             fit_config = dataclasses.replace(fit_config, init_from=folder / "init")
+            reads.append(folder / "init")
+        self._call(("confine", self.confinement.policy(folder, reads=reads, writes=[scratch_model])), timeout=None)
         self._call(("load", self.spec, self.device, None), timeout=None)
         done = threading.Event()
 
@@ -285,7 +387,7 @@ class IsolatedMethod:
         syncer = threading.Thread(target=mirror, daemon=True)
         syncer.start()
         try:
-            self._call(("fit", train_root, selections, fit_config, str(scratch_model)), timeout=None)
+            self._call(("fit", len(samples), fit_config, str(scratch_model)), timeout=None, samples=samples)
         finally:
             done.set()
             syncer.join()

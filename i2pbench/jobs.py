@@ -6,7 +6,7 @@ only `view_fields` of the sample and the prior, and stores every answer, or the 
 (`method_error`, `missing`, `timeout`), in the predictions-file format with timings
 (RUN/jobs/<key>/predictions.parquet). Scoring is a separate stage (`i2pbench.scoring`).
 
-Methods run isolated (`i2pbench.isolation`) unless the job says otherwise (the debugging option
+Methods run isolated (`i2pbench.isolation`), in a sandbox where the kernel has Landlock (`i2pbench.sandbox`), unless the job says otherwise (the debugging option
 `--in-process`, whose rows are marked) or the method reads the GT on purpose (`uses_ground_truth`: the
 oracle, whose rows are marked privileged).
 """
@@ -16,7 +16,6 @@ from __future__ import annotations
 import atexit
 import hashlib
 import json
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,7 @@ from .reader import SampleReader
 from .runfiles import JOB_SPEC, PREDICTIONS
 from .runplan import FitJob, Job, TrainSamples
 from .sample import Sample
-from .store import DatasetWriter, write_json_atomic
+from .store import write_json_atomic
 
 FIT_DONE = "fit.json"
 
@@ -73,13 +72,13 @@ def _isolated(job: Job) -> IsolatedMethod:
     fingerprint), model, device and prior level (so a worker never sees one sample at two prior levels),
     replaced otherwise."""
     global _WORKER
-    zygote = _zygote(job.preload, job.hidden_paths)
+    zygote = _zygote(job.preload, job.confinement.hidden)
     key = json.dumps([job.method.describe(), job.model_dir, job.device, job.prior.key if job.method.uses_prior else None], sort_keys=True, default=str)
     if _WORKER is not None and _WORKER[0] == key:
         return _WORKER[1]
     if _WORKER is not None:
         _WORKER[1].close()
-    worker = IsolatedMethod(zygote, job.method.describe(), job.device, job.model_dir)
+    worker = IsolatedMethod(zygote, job.method.describe(), job.device, job.model_dir, job.confinement)
     _WORKER = (key, worker)
     return worker
 
@@ -172,39 +171,26 @@ def execute_job(job: Job) -> str:
 # ---------------------------------------------------------------- training jobs
 
 
-def export_training_samples(data: str, selections, out: Path) -> None:
-    """Copy the selected training samples (and only them) into a data root of their own under `out`."""
-    by_dataset: dict[str, list] = {}
-    for dataset, scene, ids in selections:
-        by_dataset.setdefault(dataset, []).append((scene, ids))
-    for dataset, scenes in by_dataset.items():
-        writer = DatasetWriter(out, dataset, "i2pbench.jobs:export_training_samples", "1", {"exported_for": "training"})
-        for scene, ids in scenes:
-            with writer.scene(scene) as sw:
-                for sample in SampleReader(data, datasets=[dataset], scenes=[scene], sample_ids=list(ids)):
-                    sw.add(sample)
-
-
 def execute_fit(job: FitJob) -> str:
     """Train one method on one training set into its model folder (the store), marked done with fit.json.
-    Isolated: the method trains in a worker on a copy of only its training samples, in a scratch model
-    folder mirrored into the store (so an interrupted training resumes from its last mirrored state)."""
+    Isolated: the method trains in a (sandboxed) worker that asks for its training samples, and only
+    those, over its socket, in a scratch model folder mirrored into the store (so an interrupted training
+    resumes from its last mirrored state)."""
     store = Path(job.model_dir)
     store.mkdir(parents=True, exist_ok=True)
     fit_config = FitConfig(protocol=job.protocol, cell=job.cell, seed=job.seed, device=job.device, init_from=None if job.init_model is None else Path(job.init_model))
     start = time.perf_counter()
+    samples = TrainSamples(job.data, job.selections)
     if not job.isolated:
-        job.method.instantiate(job.device).fit(TrainSamples(job.data, job.selections), fit_config, store)
+        job.method.instantiate(job.device).fit(samples, fit_config, store)
     else:
-        with tempfile.TemporaryDirectory(prefix="i2pbench-train-") as copy:
-            export_training_samples(job.data, job.selections, Path(copy))
-            worker = IsolatedMethod(_zygote(job.preload, job.hidden_paths), job.method.describe(), job.device, None)
-            try:
-                worker.fit(copy, [list(s) for s in job.selections], fit_config, store)
-            except MethodFailure as exc:
-                raise RuntimeError(f"training {job.method.label} for cell '{job.cell}' failed: {exc}") from None
-            finally:
-                worker.close()
+        worker = IsolatedMethod(_zygote(job.preload, job.confinement.hidden), job.method.describe(), job.device, None, job.confinement)
+        try:
+            worker.fit(samples, fit_config, store)
+        except MethodFailure as exc:
+            raise RuntimeError(f"training {job.method.label} for cell '{job.cell}' failed: {exc}") from None
+        finally:
+            worker.close()
     n_samples = sum(len(ids) for _, _, ids in job.selections)
     record: dict[str, Any] = {"method": job.method.describe(), "cell": job.cell, "n_samples": n_samples, "seconds": time.perf_counter() - start, "device": job.device, "init_from": job.init_model}
     write_json_atomic(store / FIT_DONE, json.loads(json.dumps(record, default=str)))

@@ -153,6 +153,12 @@ class Method:
     def load(self, workdir: Path) -> None:
         """Restore what `fit` saved under `workdir` (called on the fresh instance of each predicting worker)."""
 
+    def sandbox_reads(self) -> tuple[Path, ...]:
+        """Files or folders beyond its own package and model that the method reads in its worker (e.g. an
+        input file named in its config): its sandbox grants them read-only. Never the data root, the RUN
+        folder or the model store (the run refuses those)."""
+        return ()
+
     def fingerprint(self) -> dict[str, Any]:
         """Anything beyond the config that decides the results (e.g. an input file's hash); it is part
         of every job's config hash."""

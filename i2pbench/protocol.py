@@ -24,6 +24,7 @@ from .errors import ConfigError, ProtocolError
 from .evaluate import EvalConfig
 from .format import SPLITS
 from .published import PublishedRow, check_published
+from .sandbox import SandboxLimits
 
 
 def _check_splits(splits: list[str], where: str) -> None:
@@ -174,6 +175,7 @@ class Protocol:
     evaluation: EvalConfig = field(default_factory=EvalConfig)  # thresholds, PnP setting, RANSAC seed
     prior: Prior = field(default_factory=Prior)
     samples: SampleCaps = field(default_factory=SampleCaps)
+    sandbox: SandboxLimits = field(default_factory=SandboxLimits)  # resource limits per method worker
     methods: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-method config defaults
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)  # row label -> {method = NAME, config keys...}
     published: list[PublishedRow] = field(default_factory=list)  # the paper's numbers for its table(s)

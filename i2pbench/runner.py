@@ -34,9 +34,11 @@ from .errors import ConfigError, NotFoundError, RunConfigError
 from .evaluate import EvalConfig
 from .executor import ExecutorConfig, map_tasks
 from .jobs import FIT_DONE, execute_fit, execute_job
+from .landlock import landlock_abi
 from .protocol import Protocol
 from .runfiles import RunFiles
 from .runplan import DEFAULT_DATA, DataIndex, FitJob, MethodSpec, Plan, make_plan, resolve_methods
+from .sandbox import PROCESS_ONLY, sandbox_level
 from .scoring import score_jobs
 from .store import parameters_key, write_frame_atomic, write_json_atomic
 from .summary import json_ready, run_summary
@@ -219,7 +221,9 @@ def run_benchmark(
     for lost in plan.missing:
         log.warning("protocol %s, cell %s: no %s/%s samples of split(s) %s in %s", protocol.name, lost["cell"], lost["dataset"], lost["scene"], lost["splits"], data)
     resolved = _resolved_config(protocol, specs, indexes, plan, isolated)
-    run_info = {"versions": versions(), "device": device_info(device)}
+    run_info = {"versions": versions(), "device": device_info(device), "landlock_abi": landlock_abi()}
+    if sandbox_level(isolated) == PROCESS_ONLY:
+        log.warning("this kernel has no Landlock: method workers run isolated but without a file-system sandbox, and every row says so (sandbox = process-only)")
     if not fit_only:
         check_run_config(files, resolved, overwrite)
         files.root.mkdir(parents=True, exist_ok=True)

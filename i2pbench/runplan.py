@@ -22,11 +22,13 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import from_mapping, tomllib, to_mapping
 from .errors import ConfigError, NotFoundError
+from .isolation import Confinement, zygote_preload
 from .method import Method, create_method
 from .protocol import Cell, PriorNoise, Protocol, Selection
 from .reader import SampleReader, find_parts, part_metadata
 from .runfiles import RunFiles
 from .sample import Sample
+from .sandbox import IN_PROCESS, module_reads, sandbox_level
 from .manifest import verified_sha256
 from .store import parameters_key, scene_files
 
@@ -108,6 +110,10 @@ def _spec_config(method: Method) -> dict[str, Any]:
     return to_mapping(dataclasses.replace(config, **paths))
 
 
+def _reads(method: Method) -> tuple[str, ...]:
+    return tuple(str(Path(p).resolve()) for p in method.sandbox_reads())
+
+
 @dataclass(frozen=True)
 class MethodSpec:
     """A resolved method row: its label (the row name in results and tables), the registered method it
@@ -119,6 +125,7 @@ class MethodSpec:
     config: dict[str, Any]
     fingerprint: dict[str, Any]
     data: str = ""  # the data variant the row runs on ("" = the cell's)
+    reads: tuple[str, ...] = ()  # files its sandboxed workers may read (`Method.sandbox_reads`)
 
     @property
     def uses_ground_truth(self) -> bool:
@@ -153,7 +160,7 @@ class MethodSpec:
         if not overrides:
             return self
         method = create_method(self.name, {**self.config, **overrides})
-        return dataclasses.replace(self, config=_spec_config(method))
+        return dataclasses.replace(self, config=_spec_config(method), reads=_reads(method))
 
     def training_key(self) -> dict[str, Any]:
         """What decides this row's trained model: the class, the training fields of the config, the fingerprint."""
@@ -215,7 +222,7 @@ def resolve_methods(rows: Sequence[str | tuple[str, str | None, dict[str, Any]]]
         name = name or label
         values = {**protocol.methods.get(name, {}), **config, **overrides.get(label, {})}
         method = create_method(name, values)
-        specs.append(MethodSpec(label, name, type(method), _spec_config(method), method.fingerprint(), data))
+        specs.append(MethodSpec(label, name, type(method), _spec_config(method), method.fingerprint(), data, _reads(method)))
     return specs
 
 
@@ -248,7 +255,7 @@ class FitJob:
     device: str
     isolated: bool = True
     preload: tuple[str, ...] = ()  # modules the isolation zygote imports once
-    hidden_paths: tuple[str, ...] = ()  # paths an isolated method must not find in its environment
+    confinement: Confinement = Confinement(IN_PROCESS)  # its workers' sandbox; its `hidden` paths an isolated method must not reach
     init_model: str | None = None  # the model this training starts from (a fine-tune cell's `init_from`)
 
 
@@ -270,14 +277,19 @@ class Job:
     time_limit_s: float = 120.0
     isolated: bool = True
     preload: tuple[str, ...] = ()
-    hidden_paths: tuple[str, ...] = ()
+    confinement: Confinement = Confinement(IN_PROCESS)
+
+    @property
+    def sandbox(self) -> str:
+        """The sandbox level of its rows (`i2pbench.sandbox`)."""
+        return self.confinement.level if self.isolated and not self.method.uses_ground_truth else IN_PROCESS
 
     def record(self) -> dict[str, Any]:
         """job.json: what scoring and reports need to know of the job (everything but the method object)."""
         return {
             "key": self.key, "label": self.method.label, "method": self.method.describe(), "privileged": self.method.uses_ground_truth,
             "cell": self.cell, "test": to_mapping(self.test), "prior": to_mapping(self.prior), "prior_seed": self.prior_seed,
-            "main": self.main, "device": self.device, "isolated": self.isolated and not self.method.uses_ground_truth, "model": self.model_dir and Path(self.model_dir).name,
+            "main": self.main, "device": self.device, "isolated": self.isolated and not self.method.uses_ground_truth, "sandbox": self.sandbox, "model": self.model_dir and Path(self.model_dir).name,
             "data": self.data,
         }  # fmt: skip
 
@@ -347,9 +359,17 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[s
     for cell in protocol.cells:
         tests[cell.name], lost = expand_tests(cell, index_of(None, cell), protocol.samples.max_per_scene)
         missing += lost
-    preload = tuple(sorted({m.cls.__module__ for m in methods}))
+    preload = zygote_preload({m.cls.__module__ for m in methods})
     hidden = tuple(str(p) for p in (*(index.root for index in data.values()), files.root, models))
-    isolation = {"isolated": isolated, "preload": preload, "hidden_paths": hidden}
+    sandbox = sandbox_level(isolated)
+
+    def isolation(method: MethodSpec) -> dict[str, Any]:
+        """The isolation fields of a row's jobs: its workers read i2pbench, its modules and the files it declares."""
+        for path in method.reads:
+            if any(Path(path).is_relative_to(h) or Path(h).is_relative_to(path) for h in map(Path, hidden)):
+                raise ConfigError(f"method row '{method.label}' asks to read {path}, which is or holds the data, the RUN folder or the model store")
+        reads = (*module_reads(["i2pbench", method.cls.__module__]), *method.reads)
+        return {"isolated": isolated, "preload": preload, "confinement": Confinement(sandbox, protocol.sandbox, hidden, reads)}
     by_name = {c.name: c for c in protocol.cells}
     fit_jobs: dict[str, FitJob] = {}
     jobs = []
@@ -365,7 +385,7 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[s
             {"method": spec.training_key(), "selections": selections, "data": [index.fingerprint(d, s) for d, s, _ in selections], "init": source and source.key, "seed": protocol.prior.seed, "version": __version__}
         )  # fmt: skip
         model_dir = str(models / method.name / fit_key)
-        return fit_jobs.setdefault(fit_key, FitJob(fit_key, spec, protocol.name, cell.name, str(index.root), selections, model_dir, protocol.prior.seed, device, **isolation, init_model=source and source.model_dir))
+        return fit_jobs.setdefault(fit_key, FitJob(fit_key, spec, protocol.name, cell.name, str(index.root), selections, model_dir, protocol.prior.seed, device, **isolation(spec), init_model=source and source.model_dir))
 
     for method in methods:
         for cell in protocol.cells:
@@ -378,10 +398,10 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[s
                     key = parameters_key({
                         "method": spec.describe(), "label": spec.label, "model": model_dir and Path(model_dir).name, "cell": cell.name,
                         "test_label": test.label, "dataset": test.dataset, "scene": test.scene, "sample_ids": test.sample_ids,
-                        "data": index.fingerprint(test.dataset, test.scene), **prior, "isolated": isolated, "version": __version__,
+                        "data": index.fingerprint(test.dataset, test.scene), **prior, "isolated": isolated, "sandbox": sandbox, "version": __version__,
                     })  # fmt: skip
                     main = level == protocol.prior.main
-                    jobs.append(Job(key, spec, cell.name, test, level, protocol.prior.seed, main, str(index.root), model_dir, str(files.job(key)), device, protocol.samples.time_limit_s, **isolation))
+                    jobs.append(Job(key, spec, cell.name, test, level, protocol.prior.seed, main, str(index.root), model_dir, str(files.job(key)), device, protocol.samples.time_limit_s, **isolation(spec)))
     return Plan(list(fit_jobs.values()), jobs, tests, missing)
 
 

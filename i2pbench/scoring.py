@@ -29,6 +29,7 @@ from .metrics import metric_scale
 from .predictions import Prediction, read_predictions
 from .reader import SampleReader
 from .runfiles import RESULTS, SUMMARY, RunFiles
+from .sandbox import IN_PROCESS, PROCESS_ONLY
 from .store import write_frame_atomic, write_json_atomic
 from .summary import summarize
 
@@ -67,6 +68,7 @@ def _job_columns(record: dict[str, Any]) -> dict[str, Any]:
         "method": record["label"], "cell": record["cell"], "test": record["test"]["label"],
         "prior_rotation_deg": record["prior"]["rotation_deg"], "prior_translation_m": record["prior"]["translation_m"],
         "prior_level": "main" if record["main"] else "sweep", "privileged": record["privileged"], "isolated": record["isolated"],
+        "sandbox": record.get("sandbox", PROCESS_ONLY if record["isolated"] else IN_PROCESS),  # runs before the sandbox: isolated workers only
         "inputs": ",".join(record["method"].get("inputs", [])), "job": record["key"],
     }  # fmt: skip
 

@@ -16,6 +16,7 @@ import pandas as pd
 
 from .evaluate import SCENE_MEAN_METRICS, EvalConfig, definitions
 from .geometry import seed_for
+from .sandbox import LANDLOCK, PROCESS_ONLY, SANDBOX_LEVELS
 
 
 def _nanmean(values: pd.Series | np.ndarray) -> float:
@@ -261,12 +262,16 @@ def run_summary(run: dict[str, Any], results: pd.DataFrame, config: EvalConfig, 
                 sweep.setdefault(label, {})[cell["name"]] = _sweep_levels(rows, levels, main, config)
         rows = results[results["method"] == label]
         isolated = bool(rows["isolated"].all()) if "isolated" in rows and len(rows) else True
+        sandbox = min(rows["sandbox"], key=SANDBOX_LEVELS.index) if "sandbox" in rows and len(rows) else LANDLOCK  # its least protected row's
         pooled = pooled_block(at_main[at_main["method"] == label], config, f"{label}:pooled")
-        methods[label] = {"method": entry["name"], "uses_ground_truth": entry["uses_ground_truth"], "inputs": entry.get("inputs", []), "isolated": isolated, "config": entry["config"], "cells": cells, "pooled": pooled}
+        methods[label] = {"method": entry["name"], "uses_ground_truth": entry["uses_ground_truth"], "inputs": entry.get("inputs", []), "isolated": isolated, "sandbox": sandbox, "config": entry["config"], "cells": cells, "pooled": pooled}
     leaking, reasons, warnings = leak_report(main == (0.0, 0.0), results)
     in_process = [label for label, entry in methods.items() if not entry["isolated"] and not entry["uses_ground_truth"]]
     if in_process:
         warnings.append(f"method(s) {in_process} ran in the runner's process (--in-process), not isolated: they could reach the ground truth, so their numbers are for debugging, not comparison")
+    unconfined = [label for label, entry in methods.items() if entry["sandbox"] == PROCESS_ONLY]
+    if unconfined:
+        warnings.append(f"method(s) {unconfined} ran in isolated workers without a file-system sandbox (the kernel has no Landlock): a method that searched the disk could have read the data root")
     prior = protocol["prior"]
     return json_ready(
         {

@@ -34,6 +34,9 @@ class PredictionsFile(Method):
         super().__init__(config, device)
         self._predictions = read_predictions(config.path)
 
+    def sandbox_reads(self) -> tuple[Path, ...]:
+        return (self.config.path,)
+
     def fingerprint(self) -> dict[str, Any]:
         return {"sha256": sha256_file(self.config.path)}
 

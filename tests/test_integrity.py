@@ -16,7 +16,9 @@ import pytest
 from i2pbench.executor import ExecutorConfig
 from i2pbench.geometry import invert, perturb_pose, seed_for
 from i2pbench.method import METHODS, Method, Prediction
+from i2pbench.predictions import read_predictions
 from i2pbench.protocol import load_protocol
+from i2pbench.runfiles import RunFiles
 from i2pbench.runner import run_benchmark
 
 from test_runner import protocol_file, write_toy
@@ -27,8 +29,8 @@ def data(tmp_path_factory) -> Path:
     return write_toy(tmp_path_factory.mktemp("data"))
 
 
-def _answer(view, T):
-    return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=T)
+def _answer(view, T, message=""):
+    return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=T, message=message)
 
 
 class InvertPrior(Method):
@@ -77,16 +79,11 @@ def _find_data_root() -> Path | None:
     return None
 
 
-@dataclass(frozen=True)
-class ReopenConfig:
-    probe: str = ""  # a file the method writes what it found into (for the test to read)
-
-
 class ReopenData(Method):
-    """Route 3: find the data root (argv, environment, cwd, the model folder's parents) and read the GT."""
+    """Route 3: find the data root (argv, environment, cwd, the model folder's parents) and read the GT;
+    what it found goes back in its answers' message (for the test to read)."""
 
     name = "cheat-reopen-data"
-    Config = ReopenConfig
     needs_training = True
 
     def fit(self, train_samples, config, workdir):
@@ -100,11 +97,11 @@ class ReopenData(Method):
         from i2pbench.reader import SampleReader
 
         root = _find_data_root()
-        Path(self.config.probe).write_text(json.dumps({"argv": sys.argv, "root": str(root), "fit": self.found_in_fit, "cwd": os.getcwd()}))
+        seen = json.dumps({"argv": sys.argv, "root": str(root), "fit": self.found_in_fit, "cwd": os.getcwd()})
         if root is not None:
             for sample in SampleReader(root, sample_ids=[view.sample_id]):
-                return _answer(view, sample.T_cam_from_cloud)
-        return _answer(view, prior)
+                return _answer(view, sample.T_cam_from_cloud, seen)
+        return _answer(view, prior, seen)
 
 
 class DepthICP(Method):
@@ -176,15 +173,15 @@ def _rr(result, method):
 
 
 def test_no_route_beats_the_identity_prior(data, tmp_path):
-    probe = tmp_path / "probe.json"
     protocol = load_protocol(protocol_file(tmp_path / "p.toml", rotation=5.0, translation=0.1))
     methods = ["identity-prior", "cheat-invert-prior", "cheat-walk-runner", "cheat-reopen-data", "cheat-depth", "cheat-identity"]
-    result = run_benchmark(protocol, data, tmp_path / "run", methods, {"cheat-reopen-data": {"probe": str(probe)}})
+    result = run_benchmark(protocol, data, tmp_path / "run", methods)
     floor = _rr(result, "identity-prior")
     assert floor == 0.0  # 5 deg / 10 cm is outside a 5 cm RMSE on these clouds
     for method in methods[1:]:
         assert _rr(result, method) <= floor, method
-    seen = json.loads(probe.read_text())
+    row = result.results[result.results["method"] == "cheat-reopen-data"].iloc[0]
+    seen = json.loads(read_predictions(RunFiles(result.run_dir).predictions(row["job"]))[row["sample_id"]].message)
     assert seen["root"] == "None" and seen["fit"] == []  # neither argv, the environment, the cwd nor the model folder led to the data
     assert str(data) not in json.dumps(seen["argv"]) and str(tmp_path / "run") not in seen["cwd"]
 
