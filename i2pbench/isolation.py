@@ -280,17 +280,21 @@ def cloud_key(fields: dict[str, Any]) -> str:
 @dataclass(frozen=True)
 class Confinement:
     """How a row's workers are sandboxed: the level (`i2pbench.sandbox`), the protocol's limits, the
-    paths they must not reach (data roots, RUN, model store) and what they read beyond the Python
-    installation (the method's modules and declared files)."""
+    paths they must not reach (data roots, RUN, model store), what they read beyond the Python
+    installation (the method's modules and declared files) and the files they write beyond their own."""
 
     level: str
     limits: SandboxLimits = SandboxLimits()
     hidden: tuple[str, ...] = ()
     reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
 
     def policy(self, folder: Path, reads: Sequence[Path] = (), writes: Sequence[Path] = ()) -> Policy:
-        """The policy of a worker whose scratch folder is `folder`."""
-        return make_policy(self.level, self.limits, self.hidden, [*self.reads, *map(str, reads)], map(str, writes), folder / "tmp")
+        """The policy of a worker whose scratch folder is `folder` (a declared file to write that does
+        not exist yet is created empty, so that it can be granted)."""
+        for path in self.writes:
+            Path(path).touch()
+        return make_policy(self.level, self.limits, self.hidden, [*self.reads, *map(str, reads)], [*self.writes, *map(str, writes)], folder / "tmp")
 
 
 class IsolatedMethod:

@@ -159,6 +159,12 @@ class Method:
         folder or the model store (the run refuses those)."""
         return ()
 
+    def sandbox_writes(self) -> tuple[Path, ...]:
+        """Files beyond its private folder that the method writes in its worker (e.g. a log named in its
+        config): its sandbox grants them (a missing one is first created empty by the runner). The same
+        paths as `sandbox_reads` are refused."""
+        return ()
+
     def fingerprint(self) -> dict[str, Any]:
         """Anything beyond the config that decides the results (e.g. an input file's hash); it is part
         of every job's config hash."""

@@ -110,8 +110,9 @@ def _spec_config(method: Method) -> dict[str, Any]:
     return to_mapping(dataclasses.replace(config, **paths))
 
 
-def _reads(method: Method) -> tuple[str, ...]:
-    return tuple(str(Path(p).resolve()) for p in method.sandbox_reads())
+def _grants(method: Method) -> dict[str, tuple[str, ...]]:
+    """What a method's sandbox grants beyond its package and model (`Method.sandbox_reads`, `sandbox_writes`)."""
+    return {"reads": tuple(str(Path(p).resolve()) for p in method.sandbox_reads()), "writes": tuple(str(Path(p).resolve()) for p in method.sandbox_writes())}
 
 
 @dataclass(frozen=True)
@@ -125,7 +126,8 @@ class MethodSpec:
     config: dict[str, Any]
     fingerprint: dict[str, Any]
     data: str = ""  # the data variant the row runs on ("" = the cell's)
-    reads: tuple[str, ...] = ()  # files its sandboxed workers may read (`Method.sandbox_reads`)
+    reads: tuple[str, ...] = ()  # files its sandboxed workers may read (`Method.sandbox_reads`) ...
+    writes: tuple[str, ...] = ()  # ... and write (`Method.sandbox_writes`)
 
     @property
     def uses_ground_truth(self) -> bool:
@@ -160,7 +162,7 @@ class MethodSpec:
         if not overrides:
             return self
         method = create_method(self.name, {**self.config, **overrides})
-        return dataclasses.replace(self, config=_spec_config(method), reads=_reads(method))
+        return dataclasses.replace(self, config=_spec_config(method), **_grants(method))
 
     def training_key(self) -> dict[str, Any]:
         """What decides this row's trained model: the class, the training fields of the config, the fingerprint."""
@@ -222,7 +224,7 @@ def resolve_methods(rows: Sequence[str | tuple[str, str | None, dict[str, Any]]]
         name = name or label
         values = {**protocol.methods.get(name, {}), **config, **overrides.get(label, {})}
         method = create_method(name, values)
-        specs.append(MethodSpec(label, name, type(method), _spec_config(method), method.fingerprint(), data, _reads(method)))
+        specs.append(MethodSpec(label, name, type(method), _spec_config(method), method.fingerprint(), data, **_grants(method)))
     return specs
 
 
@@ -364,12 +366,13 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[s
     sandbox = sandbox_level(isolated)
 
     def isolation(method: MethodSpec) -> dict[str, Any]:
-        """The isolation fields of a row's jobs: its workers read i2pbench, its modules and the files it declares."""
-        for path in method.reads:
+        """The isolation fields of a row's jobs: its workers read i2pbench, its modules and the files it
+        declares, and write the files it declares."""
+        for path in (*method.reads, *method.writes):
             if any(Path(path).is_relative_to(h) or Path(h).is_relative_to(path) for h in map(Path, hidden)):
-                raise ConfigError(f"method row '{method.label}' asks to read {path}, which is or holds the data, the RUN folder or the model store")
+                raise ConfigError(f"method row '{method.label}' asks for access to {path}, which is or holds the data, the RUN folder or the model store")
         reads = (*module_reads(["i2pbench", method.cls.__module__]), *method.reads)
-        return {"isolated": isolated, "preload": preload, "confinement": Confinement(sandbox, protocol.sandbox, hidden, reads)}
+        return {"isolated": isolated, "preload": preload, "confinement": Confinement(sandbox, protocol.sandbox, hidden, reads, method.writes)}
     by_name = {c.name: c for c in protocol.cells}
     fit_jobs: dict[str, FitJob] = {}
     jobs = []

@@ -90,7 +90,14 @@ def counted(path: Path, what: str = "predict") -> int:
     return path.read_text().split().count(what) if path.exists() else 0
 
 
-class Counting(Method):
+class CountingMethod(Method):
+    """A method that counts its calls in the file its config's `counter` names (granted to its sandbox)."""
+
+    def sandbox_writes(self):
+        return (Path(self.config.counter),) if self.config.counter else ()
+
+
+class Counting(CountingMethod):
     """Counts predict calls in its counter file."""
 
     name = "counting"
@@ -117,7 +124,7 @@ class CrashOnOne(Method):
         return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior)
 
 
-class Trained(Method):
+class Trained(CountingMethod):
     """Learns a constant from its training samples and answers the prior; counts fits and loads."""
 
     name = "trained"
@@ -137,7 +144,7 @@ class Trained(Method):
         return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior)
 
 
-class PriorFree(Method):
+class PriorFree(CountingMethod):
     """Ignores the prior (declares it): answers an arbitrary fixed pose, counting its calls."""
 
     name = "prior-free"
@@ -397,7 +404,7 @@ class FineTuneConfig:
     counter: str = ""
 
 
-class FineTuned(Method):
+class FineTuned(CountingMethod):
     """Writes what it started from and its epochs into its model."""
 
     name = "fine-tuned"
