@@ -117,9 +117,9 @@ def remove_stale(files: RunFiles, plan: Plan, models: Path) -> int:
     return removed
 
 
-def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[str, DataIndex], plan: Plan, isolated: bool) -> dict[str, Any]:
+def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[str, DataIndex], plan: Plan, isolated: bool, sandbox: str) -> dict[str, Any]:
     """What decides the predictions of a run (the drift check compares it): the protocol without its
-    evaluation settings, the method rows, isolation and the file hashes of the data it uses."""
+    evaluation settings, the method rows, isolation, the sandbox level and the file hashes of the data it uses."""
     name_of = {str(index.root): name for name, index in data.items()}
     used = sorted({(j.data, j.test.dataset, j.test.scene) for j in plan.jobs} | {(f.data, d, s) for f in plan.fit_jobs for d, s, _ in f.selections})
     protocol_dict = protocol.to_dict()
@@ -130,6 +130,7 @@ def _resolved_config(protocol: Protocol, methods: Sequence[MethodSpec], data: Ma
         "protocol": protocol_dict,
         "methods": {m.label: m.describe() for m in methods},
         "isolated": isolated,
+        "sandbox": sandbox,
         "data": parameters_key({f"{name_of[root]}:{d}/{s}": data[name_of[root]].fingerprint(d, s) for root, d, s in used}),
     }
     return json.loads(json.dumps(json_ready(resolved), default=str))  # as it reads back from config.json
@@ -205,24 +206,27 @@ def run_benchmark(
     progress: bool = False,
     models: str | os.PathLike | None = None,
     isolated: bool = True,
+    sandboxed: bool = True,
 ) -> RunResult:
     """Run (or resume) a protocol for the method rows; see the module docstring. `data` is a data root, or
     data variants by name (`default` for cells and rows that name none). With `fit_only` only the
     training jobs run. `models` is the model store (default RUN/models). `isolated` False runs methods in
-    this process (debugging only: every result says so)."""
+    this process (debugging only: every result says so); `sandboxed` False runs isolated workers without the
+    Landlock sandbox (debugging, measurements: every result says `process-only`)."""
     files = RunFiles(Path(out).resolve())
     store = Path(models).resolve() if models else files.models
     specs = resolve_methods(list(methods), protocol, method_configs or {})
     indexes = data_indexes(data)
-    plan = make_plan(protocol, specs, indexes, files, store, device, isolated)
+    plan = make_plan(protocol, specs, indexes, files, store, device, isolated, sandboxed)
     if not plan.jobs:
         raise ConfigError(f"protocol {protocol.name}: none of its test scenes is in {data} (missing: {plan.missing})")
     _check_inputs(indexes, plan)
     for lost in plan.missing:
         log.warning("protocol %s, cell %s: no %s/%s samples of split(s) %s in %s", protocol.name, lost["cell"], lost["dataset"], lost["scene"], lost["splits"], data)
-    resolved = _resolved_config(protocol, specs, indexes, plan, isolated)
+    sandbox = sandbox_level(isolated, sandboxed)
+    resolved = _resolved_config(protocol, specs, indexes, plan, isolated, sandbox)
     run_info = {"versions": versions(), "device": device_info(device), "landlock_abi": landlock_abi()}
-    if sandbox_level(isolated) == PROCESS_ONLY:
+    if sandboxed and sandbox == PROCESS_ONLY:
         log.warning("this kernel has no Landlock: method workers run isolated but without a file-system sandbox, and every row says so (sandbox = process-only)")
     if not fit_only:
         check_run_config(files, resolved, overwrite)

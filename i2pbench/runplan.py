@@ -340,14 +340,14 @@ def training_selection(train: Sequence[Selection], index: DataIndex, cap: int) -
 DEFAULT_DATA = "default"
 
 
-def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[str, DataIndex], files: RunFiles, models: Path, device: str = "cpu", isolated: bool = True) -> Plan:
+def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[str, DataIndex], files: RunFiles, models: Path, device: str = "cpu", isolated: bool = True, sandboxed: bool = True) -> Plan:
     """Expand the protocol over the data into fit and prediction jobs, each keyed by a hash of what
     decides its output. `data` maps data variant names to their index (`DEFAULT_DATA` for the run's
     default); a row's `data` wins over its cell's. A fit job's key holds the method's training key
     (inference-only config fields left out, the cell's overrides in), the training samples and their data
     hashes, the key of the model it starts from (`init_from`), the seed and the version; its model lives in
     `models/<method>/<key>/`. A prediction job's key holds the method row's whole description, its model's
-    key, the test samples and their data hashes, the prior level and seed, isolation and the version:
+    key, the test samples and their data hashes, the prior level and seed, isolation, the sandbox level and the version:
     never the evaluation settings, so a changed threshold re-scores without predicting."""
 
     def index_of(method: MethodSpec | None, cell: Cell) -> DataIndex:
@@ -363,7 +363,7 @@ def make_plan(protocol: Protocol, methods: Sequence[MethodSpec], data: Mapping[s
         missing += lost
     preload = zygote_preload({m.cls.__module__ for m in methods})
     hidden = tuple(str(p) for p in (*(index.root for index in data.values()), files.root, models))
-    sandbox = sandbox_level(isolated)
+    sandbox = sandbox_level(isolated, sandboxed)
 
     def isolation(method: MethodSpec) -> dict[str, Any]:
         """The isolation fields of a row's jobs: its workers read i2pbench, its modules and the files it

@@ -61,9 +61,12 @@ class CPULimitExceeded(Exception):
     """The worker used up its CPU seconds (RLIMIT_CPU's SIGXCPU)."""
 
 
-def sandbox_level(isolated: bool) -> str:
-    """The level a run's isolated (or in-process) method rows get on this machine."""
-    return (LANDLOCK if landlock_abi() >= 1 else PROCESS_ONLY) if isolated else IN_PROCESS
+def sandbox_level(isolated: bool, sandboxed: bool = True) -> str:
+    """The level a run's method rows get on this machine: in-process unless `isolated`; Landlock when
+    `sandboxed` and the kernel has it."""
+    if not isolated:
+        return IN_PROCESS
+    return LANDLOCK if sandboxed and landlock_abi() >= 1 else PROCESS_ONLY
 
 
 def python_reads() -> list[str]:

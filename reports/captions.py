@@ -100,6 +100,9 @@ def marks(run: RunData, rows: list[Row]) -> tuple[list[str], list[str]]:
     in_process = [m for m in run.methods if m in run.in_process_methods]
     if in_process:
         notes.append(f"‡ {', '.join(in_process)} ran in the runner's process (debugging), not isolated: it could reach the ground truth.")
+    unconfined = [m for m in run.methods if m in run.unconfined_methods]
+    if unconfined:
+        notes.append(f"‡ {', '.join(unconfined)} ran in isolated workers without the file-system sandbox (no Landlock): a method that searched the disk could have read the data.")
     reported = [r for r in rows if r.reported]
     if reported:
         notes.append(

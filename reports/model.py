@@ -43,7 +43,7 @@ class Column:
 class Row:
     """One row's values across a block's columns (NaN = no value), with what sets it apart: it reads the
     GT (`oracle`, never bold), reads the image's depth (`rgbd`, never bold against image-only rows), ran
-    in the runner's process (`in_process`, marked) or is a paper's printed row (`reported`: never bold;
+    in the runner's process or without the file-system sandbox (`in_process`, marked) or is a paper's printed row (`reported`: never bold;
     `matches` names the measured row it is compared with, `note` is the protocol's note on it). `label`
     is the run's method row label of a measured row; `rr_threshold` the metres threshold of its RR
     (None: unknown or several); `texts` fill the block's text columns, `deltas` its delta columns."""
@@ -63,7 +63,7 @@ class Row:
 
     @property
     def marks(self) -> str:
-        """The marks after the row's name: † reads the GT, (RGB-D) reads depth, ‡ not isolated, (reported)."""
+        """The marks after the row's name: † reads the GT, (RGB-D) reads depth, ‡ not isolated or not confined, (reported)."""
         return ("†" if self.oracle else "") + (" (RGB-D)" if self.rgbd else "") + ("‡" if self.in_process else "") + (" (reported)" if self.reported else "")
 
     @property

@@ -65,6 +65,7 @@ class RunData:
     rgbd_methods: set[str] = field(default_factory=set)  # rows whose method reads the image's depth
     in_process_methods: set[str] = field(default_factory=set)  # rows run in the runner's process (not isolated)
     published: list[PublishedRow] = field(default_factory=list)  # the paper's numbers the protocol carries
+    unconfined_methods: set[str] = field(default_factory=set)  # rows run in isolated workers without the file-system sandbox
 
     @property
     def main(self) -> pd.DataFrame:
@@ -190,8 +191,9 @@ def load_run(root: str | Path) -> RunData:
     entries = summary.get("methods", {})
     rgbd = {m for m, entry in entries.items() if "depth" in entry.get("inputs", [])}
     in_process = {m for m, entry in entries.items() if not entry.get("isolated", True) and m not in oracles}
+    unconfined = {m for m, entry in entries.items() if entry.get("sandbox") == "process-only"}
     published = [PublishedRow(**row) for row in config.get("run", {}).get("published", [])]
-    return RunData(root, results, summary, config, _cells(summary, results), methods, oracles, _leak_warnings(summary), rgbd, in_process, published)
+    return RunData(root, results, summary, config, _cells(summary, results), methods, oracles, _leak_warnings(summary), rgbd, in_process, published, unconfined)
 
 
 def load_correspondences(run: RunData, method: str, sample_id: str, cell: str | None = None) -> dict[str, np.ndarray] | None:

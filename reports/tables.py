@@ -40,8 +40,9 @@ STAGE_LABELS = {"predict": "predict (all)", "pose": "pose (PnP)", "transfer": "t
 
 
 def row_of(run: RunData, method: str, values: list[float], rr_threshold: float | None = None) -> Row:
-    """A measured row of a method row with its marks (reads the GT, reads depth, not isolated)."""
-    return Row(method, values, method in run.oracle_methods, method in run.rgbd_methods, method in run.in_process_methods, label=method, rr_threshold=rr_threshold)
+    """A measured row of a method row with its marks (reads the GT, reads depth, not isolated or not confined)."""
+    unprotected = method in run.in_process_methods or method in run.unconfined_methods
+    return Row(method, values, method in run.oracle_methods, method in run.rgbd_methods, unprotected, label=method, rr_threshold=rr_threshold)
 
 
 # ---------------------------------------------------------------- the summary's blocks

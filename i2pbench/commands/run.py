@@ -120,6 +120,7 @@ def main(
     device: str = typer.Option("cpu", "--device", help="Torch device handed to learned methods (cpu, cuda, cuda:1)."),
     models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models); models are reused by their training key and never deleted by --overwrite."),
     in_process: bool = typer.Option(False, "--in-process", help="Debugging: run methods in this process instead of isolated workers; every result is marked as not isolated."),
+    no_sandbox: bool = typer.Option(False, "--no-sandbox", help="Debugging: isolated workers without the Landlock file-system sandbox; every result is marked sandbox = process-only."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
     """Run the protocol's benchmark matrix (method row x cell x test scene x prior level): train where a
@@ -129,7 +130,7 @@ def main(
     from ..runner import run_benchmark
 
     proto, rows, overrides = load_run_inputs(protocol, methods, set_, max_samples, prior_noise, prior_sweep)
-    result = run_benchmark(proto, parse_data(data), out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
+    result = run_benchmark(proto, parse_data(data), out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process, sandboxed=not no_sandbox)
     print_summary(result.summary)
     for model, message in result.fits_failed.items():
         typer.secho(f"training failed ({model}): {message}", fg="red")
