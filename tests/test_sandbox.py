@@ -216,7 +216,31 @@ class Hog(Method):
         raise AssertionError(f"{len(kept)} files opened")
 
 
-for cls in (ProcReader, ManifestWalker, PathFromConfig, Sockets, Writer, GrantsTheData, Hog):
+class LoaderFit(Method):
+    """Trains through a torch DataLoader with two worker processes over its (piped) training samples, on
+    two torch threads; answers the prior, with the sample ids it trained on as the message."""
+
+    name = "loader-fit"
+    needs_training = True
+
+    def fit(self, train_samples, config, workdir):
+        import torch
+        from torch.utils.data import DataLoader
+
+        torch.set_num_threads(2)
+        loader = DataLoader(train_samples, batch_size=None, num_workers=2, collate_fn=lambda sample: sample.sample_id)
+        seen = [sid for _ in range(2) for sid in loader]
+        total = float((torch.ones(64, 64) @ torch.ones(64, 64)).sum())
+        (workdir / "model.json").write_text(json.dumps({"seen": seen, "total": total}))
+
+    def load(self, workdir):
+        self.model = (workdir / "model.json").read_text()
+
+    def predict(self, view, prior):
+        return Prediction(view.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=prior, message=self.model)
+
+
+for cls in (ProcReader, ManifestWalker, PathFromConfig, Sockets, Writer, GrantsTheData, Hog, LoaderFit):
     METHODS.register(cls)
 
 ADVERSARIES = ["cheat-proc", "cheat-walk", "cheat-config-path", "cheat-sockets", "cheat-write"]
@@ -322,6 +346,14 @@ def test_resource_limits_are_failed_registrations_naming_the_limit(data, tmp_pat
         rows = by_row.get_group(row)
         assert (rows["status"] == "method_error").all() and (rows["RR"] == 0).all()
         assert rows["message"].str.contains(limit, regex=False).all(), rows["message"].tolist()
+
+
+def test_training_gets_its_samples_over_the_pipe_also_in_dataloader_workers(data, tmp_path):
+    result = run_benchmark(one_sample_protocol(tmp_path / "p.toml"), data, tmp_path / "run", ["loader-fit"])
+    assert not result.fits_failed and (result.results["sandbox"] == LANDLOCK).all()
+    stored = read_predictions(RunFiles(result.run_dir).predictions(result.results["job"].iloc[0]))
+    model = json.loads(next(iter(stored.values())).message)
+    assert sorted(model["seen"]) in (["toy/a/seq-01/3"] * 2, ["toy/b/seq-01/3"] * 2) and model["total"] == 64.0**3
 
 
 # ---------------------------------------------------------------- the shipped methods, confined
