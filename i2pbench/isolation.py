@@ -190,18 +190,22 @@ def _imported_names(files: Iterable[Path]) -> set[str]:
 
 def zygote_preload(method_modules: Iterable[str]) -> tuple[str, ...]:
     """What the zygote imports before forking workers: the modules that the (already imported) method
-    modules import from the Python installation or from i2pbench outside `i2pbench.methods`, never the
-    method modules themselves (their code runs in the worker, in its sandbox)."""
+    modules import from the Python installation or from i2pbench, never a module of a method's own
+    package (`i2pbench.methods`, or a plug-in's top-level package): their code runs in the worker, in
+    its sandbox."""
     installed = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix})
     names: set[str] = set()
+    own = set()
     for name in method_modules:
         module = sys.modules[name]
-        folders = getattr(module, "__path__", None)
-        files = [p for folder in folders for p in Path(folder).rglob("*.py")] if folders else [Path(module.__file__)]
+        package = module.__package__ or ""
+        folders = getattr(module, "__path__", None) or (sys.modules[package].__path__ if package not in ("", "i2pbench.methods") else None)
+        files = [p for folder in folders for p in Path(folder).rglob("*.py")] if folders else [Path(module.__file__)]  # its package's modules
         names |= _imported_names(files)
+        own.add("i2pbench.methods" if name.startswith("i2pbench.") else name.split(".")[0])
 
     def trusted(name: str) -> bool:
-        if name.startswith("i2pbench.methods") or name not in sys.modules:
+        if any(name == o or name.startswith(o + ".") for o in own) or name not in sys.modules:
             return False
         origin = getattr(sys.modules[name], "__file__", None)
         return name.split(".")[0] == "i2pbench" or (origin is not None and os.path.realpath(origin).startswith(installed))
