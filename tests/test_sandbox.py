@@ -29,11 +29,14 @@ from i2pbench.reader import SampleReader
 from i2pbench.runfiles import RunFiles
 from i2pbench.runner import data_indexes, run_benchmark
 from i2pbench.runplan import make_plan, resolve_methods
+from i2pbench.reports.markdown import render_markdown
+from i2pbench.reports.run_data import load_run
+from i2pbench.reports.tables import SceneStats, cross_scene_table
 from i2pbench.sandbox import LANDLOCK, PROCESS_ONLY
 
 from test_runner import protocol_file, write_toy
 
-pytestmark = pytest.mark.skipif(landlock_abi() < 1, reason="this kernel has no Landlock: method workers cannot be confined here")
+needs_landlock = pytest.mark.skipif(landlock_abi() < 1, reason="this kernel has no Landlock: method workers cannot be confined here")
 ENV_HINT = "I2PBENCH_TEST_HINT"  # an environment variable a user could set: the data root's parent passes the zygote's filter
 MATR_TINY = Path(__file__).parent / "data" / "matr_tiny"
 
@@ -294,6 +297,7 @@ def run_adversaries(data: Path, tmp_path: Path, servers, monkeypatch, sandboxed:
 
 
 @pytest.mark.usefixtures("strays")
+@needs_landlock
 def test_every_route_is_refused_inside_the_sandbox(data, tmp_path, servers, monkeypatch):
     result = run_adversaries(data, tmp_path, servers, monkeypatch, sandboxed=True)
     rr = result.results.groupby("method")["RR"].mean()
@@ -330,13 +334,29 @@ def test_without_the_sandbox_the_same_routes_reach_the_data(data, tmp_path, serv
     assert seen["cheat-config-path"][0]["environment"] == "present" and seen["cheat-config-path"][0]["list environment path"] == "allowed"
     assert seen["cheat-write"][0]["write out"] == "allowed" and [p.read_text() for p in (tmp_path / "out").iterdir()] == ["out"]  # one worker served both samples
     assert len(escaped(seen["cheat-write"][0]["pid"])) == 2
+    run = load_run(result.run_dir)
+    assert run.unconfined_methods == {"identity-prior", *ADVERSARIES}
+    markdown = render_markdown(cross_scene_table(run, SceneStats(run)))
+    assert "cheat-proc‡" in markdown and "without the file-system sandbox" in markdown
 
 
+def test_a_kernel_without_landlock_gets_one_warning_and_marked_rows(data, tmp_path, monkeypatch, caplog):
+    monkeypatch.setattr("i2pbench.sandbox.landlock_abi", lambda: 0)
+    result = run_benchmark(one_sample_protocol(tmp_path / "p.toml"), data, tmp_path / "run", ["identity-prior", "oracle"])
+    warned = [r for r in caplog.records if r.levelname == "WARNING" and "no Landlock" in r.getMessage()]
+    assert len(warned) == 1
+    sandbox = result.results.groupby("method")["sandbox"].unique()
+    assert list(sandbox["identity-prior"]) == [PROCESS_ONLY] and list(sandbox["oracle"]) == ["in-process"]
+    assert result.summary["methods"]["identity-prior"]["sandbox"] == PROCESS_ONLY
+
+
+@needs_landlock
 def test_a_method_may_not_be_granted_the_data(data, tmp_path):
     with pytest.raises(ConfigError, match="cheat-grant.*is or holds the data"):
         run_benchmark(one_sample_protocol(tmp_path / "p.toml"), data, tmp_path / "run", [("cheat-grant", "cheat-grant", {"data": str(data / "toy")})])
 
 
+@needs_landlock
 def test_resource_limits_are_failed_registrations_naming_the_limit(data, tmp_path):
     protocol = one_sample_protocol(tmp_path / "p.toml", extra="[sandbox]\nmemory_mb = 8192\ncpu_s = 1\nopen_files = 64\n")
     rows = [(f"hog-{what}", "hog", {"what": what}) for what in ("memory", "cpu", "files")]
@@ -348,6 +368,7 @@ def test_resource_limits_are_failed_registrations_naming_the_limit(data, tmp_pat
         assert rows["message"].str.contains(limit, regex=False).all(), rows["message"].tolist()
 
 
+@needs_landlock
 def test_training_gets_its_samples_over_the_pipe_also_in_dataloader_workers(data, tmp_path):
     result = run_benchmark(one_sample_protocol(tmp_path / "p.toml"), data, tmp_path / "run", ["loader-fit"])
     assert not result.fits_failed and (result.results["sandbox"] == LANDLOCK).all()
@@ -368,6 +389,7 @@ def tiny_matr_store(protocol, data: Path, store: Path, row) -> None:
 
 
 @pytest.mark.usefixtures("one_torch_thread")
+@needs_landlock
 def test_shipped_methods_give_identical_results_confined(data, tmp_path):
     protocol = one_sample_protocol(tmp_path / "p.toml")
     answers = [Prediction(s.sample_id, np.zeros((0, 2)), np.zeros((0, 3)), T_cam_from_cloud=s.T_cam_from_cloud) for s in SampleReader(data)]
