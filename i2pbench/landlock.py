@@ -16,6 +16,7 @@ import ctypes
 import ctypes.util
 import functools
 import os
+import sys
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -67,7 +68,7 @@ def _syscall(number: int, *args) -> int:
 @functools.cache
 def landlock_abi() -> int:
     """The kernel's Landlock ABI version, 0 where Landlock is missing or disabled."""
-    if not hasattr(os, "fork") or os.uname().sysname != "Linux":
+    if sys.platform != "linux":
         return 0
     try:
         return _syscall(_CREATE_RULESET, None, ctypes.c_size_t(0), ctypes.c_uint32(_CREATE_RULESET_VERSION))

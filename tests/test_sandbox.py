@@ -32,7 +32,7 @@ from i2pbench.runplan import make_plan, resolve_methods
 from i2pbench.reports.markdown import render_markdown
 from i2pbench.reports.run_data import load_run
 from i2pbench.reports.tables import SceneStats, cross_scene_table
-from i2pbench.sandbox import LANDLOCK, PROCESS_ONLY
+from i2pbench.sandbox import LANDLOCK, PROCESS_ONLY, around_hidden
 
 from test_runner import protocol_file, write_toy
 
@@ -348,6 +348,14 @@ def test_a_kernel_without_landlock_gets_one_warning_and_marked_rows(data, tmp_pa
     sandbox = result.results.groupby("method")["sandbox"].unique()
     assert list(sandbox["identity-prior"]) == [PROCESS_ONLY] and list(sandbox["oracle"]) == ["in-process"]
     assert result.summary["methods"]["identity-prior"]["sandbox"] == PROCESS_ONLY
+
+
+def test_a_granted_folder_holding_a_hidden_path_is_granted_around_it(tmp_path):
+    (tmp_path / "outer" / "data" / "toy").mkdir(parents=True)
+    (tmp_path / "outer" / "code").mkdir()
+    (tmp_path / "notes.txt").write_text("")
+    granted = around_hidden([tmp_path, tmp_path / "outer" / "data" / "toy"], [tmp_path / "outer" / "data"])
+    assert granted == [str(tmp_path / "notes.txt"), str(tmp_path / "outer" / "code")]
 
 
 @needs_landlock
