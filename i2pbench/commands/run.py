@@ -138,6 +138,7 @@ def main(
     device: str = typer.Option("cpu", "--device", help="Torch device of the learned methods (cpu, cuda, cuda:1)."),
     models: Optional[Path] = typer.Option(None, "--models", help="Model store shared across runs (default RUN/models)."),
     in_process: bool = typer.Option(False, "--in-process", help="Debugging: methods in this process, not isolated (marked)."),
+    no_sandbox: bool = typer.Option(False, "--no-sandbox", help="Debugging: isolated workers without the Landlock sandbox (marked process-only)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
     """Benchmark methods under a protocol or on any data (--test).
@@ -151,7 +152,7 @@ def main(
 
     roots = parse_data(data)
     proto, rows, overrides = load_run_inputs(protocol, test, roots, methods, set_, max_samples, prior_noise, prior_sweep, rr_threshold)
-    result = run_benchmark(proto, roots, out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process)
+    result = run_benchmark(proto, roots, out, rows, overrides, executor=executor_config(executor, workers, address), overwrite=overwrite, device=device, progress=progress, models=models, isolated=not in_process, sandboxed=not no_sandbox)
     print_summary(result.summary)
     for model, message in result.fits_failed.items():
         typer.secho(f"training failed ({model}): {message}", fg="red")
