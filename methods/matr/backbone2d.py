@@ -4,8 +4,9 @@ gives the 1/8 coarse map and the full-resolution fine map, plus the post-transfo
 ResNet (MATR's): a 7x7 stride-2 stem, two basic blocks at 1/2 (b channels), two at 1/4 (2b), two at
 1/8 (4b); GroupNorm and LeakyReLU. Decoder: per stride from the deepest, a 1x1 lateral of the encoder
 map plus the upsampled coarser result, refined by two 3x3 convolutions to that stride's width; the
-1/8 result is the coarse map (4b channels), the 1/2 result is upsampled to full resolution and refined
-into the fine map.
+1/8 result is the coarse map (4b channels), the 1/2 result (official fidelity: plus a 1x1 of the stem,
+MATR's `decoder1_1`) is upsampled to full resolution and refined into the fine map. Layer conventions
+(slope, groups, biases) follow `LayerStyle`.
 """
 
 from __future__ import annotations
@@ -15,45 +16,46 @@ from torch import Tensor, nn
 
 from .config import MatrConfig
 from .efficientnet import EfficientNetLite0Encoder, load_imagenet_weights
-from .kpconv import LEAKY_SLOPE, group_norm
+from .layers import LayerStyle
 
 
-def conv_norm_act(cin: int, cout: int, kernel: int, groups: int, stride: int = 1, act: bool = True) -> nn.Sequential:
+def conv_norm_act(cin: int, cout: int, kernel: int, style: LayerStyle, stride: int = 1, act: bool = True) -> nn.Sequential:
     """Conv -> GroupNorm -> LeakyReLU (no activation with act=False)."""
-    layers = [nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=False), group_norm(cout, groups)]
-    return nn.Sequential(*layers, nn.LeakyReLU(LEAKY_SLOPE) if act else nn.Identity())
+    layers = [nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=style.bias), style.norm(cout)]
+    return nn.Sequential(*layers, style.act() if act else nn.Identity())
 
 
 class BasicBlock(nn.Module):
     """ResNet basic block; a strided 3x3 convolution on the shortcut when it downsamples."""
 
-    def __init__(self, cin: int, cout: int, groups: int, stride: int = 1):
+    def __init__(self, cin: int, cout: int, style: LayerStyle, stride: int = 1):
         super().__init__()
-        self.conv1 = conv_norm_act(cin, cout, 3, groups, stride)
-        self.conv2 = conv_norm_act(cout, cout, 3, groups, act=False)
-        self.shortcut = conv_norm_act(cin, cout, 3, groups, stride, act=False) if stride != 1 or cin != cout else nn.Identity()
-        self.act = nn.LeakyReLU(LEAKY_SLOPE)
+        self.conv1 = conv_norm_act(cin, cout, 3, style, stride)
+        self.conv2 = conv_norm_act(cout, cout, 3, style, act=False)
+        self.shortcut = conv_norm_act(cin, cout, 3, style, stride, act=False) if stride != 1 or cin != cout else nn.Identity()
+        self.act = style.act()
 
     def forward(self, x: Tensor) -> Tensor:
         return self.act(self.conv2(self.conv1(x)) + self.shortcut(x))
 
 
 class ResNetEncoder(nn.Module):
-    """MATR's image encoder; `forward` gives {stride: map} at strides 2, 4, 8 (b, 2b, 4b channels)."""
+    """MATR's image encoder; `forward` gives {stride: map} at strides 2, 4, 8 (b, 2b, 4b channels) and
+    the stem's 1/2 map under "stem"."""
 
-    def __init__(self, in_channels: int, base: int, groups: int):
+    def __init__(self, in_channels: int, base: int, style: LayerStyle):
         super().__init__()
-        self.stem = conv_norm_act(in_channels, base, 7, groups, stride=2)
+        self.stem = conv_norm_act(in_channels, base, 7, style, stride=2)
         self.stages = nn.ModuleList()
         cin = base
         for cout, stride in ((base, 1), (2 * base, 2), (4 * base, 2)):
-            self.stages.append(nn.Sequential(BasicBlock(cin, cout, groups, stride), BasicBlock(cout, cout, groups)))
+            self.stages.append(nn.Sequential(BasicBlock(cin, cout, style, stride), BasicBlock(cout, cout, style)))
             cin = cout
         self.channels = {2: base, 4: 2 * base, 8: 4 * base}
 
-    def forward(self, x: Tensor) -> dict[int, Tensor]:
+    def forward(self, x: Tensor) -> dict[int | str, Tensor]:
         x = self.stem(x)
-        out = {}
+        out: dict[int | str, Tensor] = {"stem": x}
         for stage, stride in zip(self.stages, (2, 4, 8)):
             x = stage(x)
             out[stride] = x
@@ -64,10 +66,10 @@ class DecoderLevel(nn.Module):
     """One decoder stride: lateral 1x1 of the encoder map (+ the upsampled coarser result), then two
     3x3 convolutions to `cout` (or none, for the deepest level of an encoder that ends at 1/8)."""
 
-    def __init__(self, cin: int, width: int, cout: int, groups: int, refine: bool):
+    def __init__(self, cin: int, width: int, cout: int, style: LayerStyle, refine: bool):
         super().__init__()
         self.lateral = nn.Conv2d(cin, width, 1)
-        self.refine = nn.Sequential(conv_norm_act(width, width, 3, groups), nn.Conv2d(width, cout, 3, padding=1)) if refine else nn.Identity()
+        self.refine = nn.Sequential(conv_norm_act(width, width, 3, style), nn.Conv2d(width, cout, 3, padding=1)) if refine else nn.Identity()
 
     def forward(self, feat: Tensor, coarser: Tensor | None) -> Tensor:
         x = self.lateral(feat)
@@ -82,13 +84,13 @@ class ImageBackbone(nn.Module):
 
     def __init__(self, config: MatrConfig, in_channels: int):
         super().__init__()
-        b, groups = config.image_base_channels, config.norm_groups
+        b, style = config.image_base_channels, LayerStyle.of(config)
         if config.image_encoder == "efficientnet-lite0":
             self.encoder = EfficientNetLite0Encoder()
             if config.image_pretrained:
                 load_imagenet_weights(self.encoder)
         else:
-            self.encoder = ResNetEncoder(in_channels, b, groups)
+            self.encoder = ResNetEncoder(in_channels, b, style)
         self.coarse_dim = 4 * b
         widths = {16: 4 * b, 8: 4 * b, 4: 2 * b, 2: b}  # output width of each decoder stride
         strides = sorted(self.encoder.channels, reverse=True)  # deepest first
@@ -96,9 +98,11 @@ class ImageBackbone(nn.Module):
         levels = {}
         for i, s in enumerate(strides):
             width = widths[strides[i - 1]] if i else widths[s]  # lateral width = the coarser result's
-            levels[str(s)] = DecoderLevel(self.encoder.channels[s], width, widths[s], groups, refine=i > 0 or s != 8)
+            levels[str(s)] = DecoderLevel(self.encoder.channels[s], width, widths[s], style, refine=i > 0 or s != 8)
         self.levels = nn.ModuleDict(levels)
-        self.full = nn.Sequential(conv_norm_act(b, b, 3, groups), nn.Conv2d(b, b, 3, padding=1))
+        # official: the stem's 1/2 map joins the 1/2 result through a 1x1 convolution (MATR's decoder1_1)
+        self.stem_skip = nn.Conv2d(b, b, 1) if config.fidelity == "official" and isinstance(self.encoder, ResNetEncoder) else None
+        self.full = nn.Sequential(conv_norm_act(b, b, 3, style), nn.Conv2d(b, b, 3, padding=1))
         self.out_proj = nn.Conv2d(b, config.fine_dim, 1)
 
     def forward(self, image: Tensor) -> tuple[Tensor, Tensor]:
@@ -108,6 +112,8 @@ class ImageBackbone(nn.Module):
             x = self.levels[str(s)](feats[s], x)
             if s == 8:
                 coarse = x
+        if self.stem_skip is not None:
+            x = x + self.stem_skip(feats["stem"])
         x = F.interpolate(x, size=image.shape[-2:], mode="bilinear", align_corners=True)
         return coarse, self.out_proj(self.full(x))
 
@@ -116,9 +122,9 @@ class PatchPyramid(nn.Module):
     """After the transformer: the coarse patch map and `levels - 1` stride-2 basic-block downsamplings,
     each through a 1x1 latent; gives one (1, C, h, w) map per patch level (MATR's FeaturePyramid)."""
 
-    def __init__(self, dim: int, levels: int, groups: int):
+    def __init__(self, dim: int, levels: int, style: LayerStyle):
         super().__init__()
-        self.down = nn.ModuleList(BasicBlock(dim, dim, groups, stride=2) for _ in range(levels - 1))
+        self.down = nn.ModuleList(BasicBlock(dim, dim, style, stride=2) for _ in range(levels - 1))
         self.latent = nn.ModuleList(nn.Conv2d(dim, dim, 1) for _ in range(levels))
 
     def forward(self, x: Tensor) -> list[Tensor]:

@@ -11,7 +11,8 @@ import torch
 from torch import Tensor, nn
 
 from .config import MatrConfig
-from .kpconv import KPConvBlock, KPResidualBlock, UnaryBlock
+from .kpconv import KPConvBlock, KPResidualBlock, UnaryBlock, gather
+from .layers import LayerStyle
 
 
 @dataclass
@@ -31,8 +32,9 @@ def stage_channels(config: MatrConfig) -> list[int]:
 
 
 def upsample(feats: Tensor, index: Tensor, weights: Tensor) -> Tensor:
-    """Inverse-distance interpolation: (M, C) from the (N, C) coarser features at `index` (M, k)."""
-    return (feats[index] * weights[..., None]).sum(1)
+    """Weighted interpolation: (M, C) from the (N, C) coarser features at `index` (M, k), N = padding
+    (a zero row; its weight is 0)."""
+    return (gather(feats, index) * weights[..., None]).sum(1)
 
 
 class PointBackbone(nn.Module):
@@ -41,24 +43,24 @@ class PointBackbone(nn.Module):
     def __init__(self, config: MatrConfig, in_channels: int):
         super().__init__()
         channels = stage_channels(config)
-        groups, k = config.norm_groups, config.kernel_size
+        style, k = LayerStyle.of(config), config.kernel_size
         radius = [config.base_voxel * config.kpconv_radius * 2**s for s in range(config.num_stages)]
         sigma = [config.base_voxel * config.kpconv_sigma * 2**s for s in range(config.num_stages)]
         self.stages = nn.ModuleList()
         first = channels[0] // 2
         self.stages.append(nn.ModuleList([
-            KPConvBlock(in_channels, first, k, radius[0], sigma[0], groups),
-            KPResidualBlock(first, channels[0], k, radius[0], sigma[0], groups),
+            KPConvBlock(in_channels, first, k, radius[0], sigma[0], style),
+            KPResidualBlock(first, channels[0], k, radius[0], sigma[0], style),
         ]))  # fmt: skip
         for s in range(1, config.num_stages):
             prev, cur = channels[s - 1], channels[s]
             self.stages.append(nn.ModuleList([
-                KPResidualBlock(prev, prev, k, radius[s - 1], sigma[s - 1], groups, strided=True),
-                KPResidualBlock(prev, cur, k, radius[s], sigma[s], groups),
-                KPResidualBlock(cur, cur, k, radius[s], sigma[s], groups),
+                KPResidualBlock(prev, prev, k, radius[s - 1], sigma[s - 1], style, strided=True),
+                KPResidualBlock(prev, cur, k, radius[s], sigma[s], style),
+                KPResidualBlock(cur, cur, k, radius[s], sigma[s], style),
             ]))  # fmt: skip
         # decoder s (from stage s+1 back to stage s): concat(upsampled, skip) -> stage s channels
-        self.decoders = nn.ModuleList(UnaryBlock(channels[s + 1] + channels[s], channels[s], groups) for s in range(config.num_stages - 1))
+        self.decoders = nn.ModuleList(UnaryBlock(channels[s + 1] + channels[s], channels[s], style) for s in range(config.num_stages - 1))
         self.out_proj = nn.Linear(channels[0], config.fine_dim)
 
     def forward(self, feats: Tensor, pyramid: PyramidTensors) -> tuple[Tensor, Tensor]:

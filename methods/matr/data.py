@@ -24,7 +24,7 @@ from i2pbench.geometry import invert, make_pose, resize_image, transform
 from i2pbench.sample import Sample
 
 from .backbone3d import PyramidTensors
-from .config import MatrConfig
+from .config import MatrConfig, inference_max_points, stage_limits
 from .gt_matches import CoarseTruth, MatchGeometry, coarse_overlaps, fine_matches
 from .patches import patch_pyramid
 from .pointcloud import NodePartition, PointPyramid, build_pyramid, partition_to_nodes
@@ -68,6 +68,9 @@ class MatrBatch:
     pyramid: PyramidTensors
     node_patches: Tensor  # (N_nodes, K), N = padding
     node_valid: Tensor  # (N_nodes,)
+    # (P,) patches (all levels) with depth: official coarse matching skips the others; None = all. The
+    # benchmark's predict has no depth (a method never sees it), so only a caller with depth sets it.
+    patch_valid: Tensor | None = None
     coarse_patches: Tensor | None = None
     coarse_nodes: Tensor | None = None
     coarse_min_overlap: Tensor | None = None
@@ -112,9 +115,9 @@ def point_features(colors: np.ndarray, config: MatrConfig) -> np.ndarray:
     return np.concatenate([ones, colors.astype(np.float32) / 255.0], 1) if config.input_color else ones
 
 
-def subsample_ids(n: int, max_points: int, rng: np.random.Generator) -> np.ndarray:
-    """Sorted ids of a random subset of at most max_points of n points."""
-    if n <= max_points:
+def subsample_ids(n: int, max_points: int | None, rng: np.random.Generator) -> np.ndarray:
+    """Sorted ids of a random subset of at most max_points of n points (None: all)."""
+    if max_points is None or n <= max_points:
         return np.arange(n)
     return np.sort(rng.choice(n, max_points, replace=False))
 
@@ -131,9 +134,10 @@ def random_motion(rng: np.random.Generator, config: MatrConfig, center: np.ndarr
 
 
 def prepare_pair(image: np.ndarray, points: np.ndarray, colors: np.ndarray, config: MatrConfig, rng: np.random.Generator, prior: np.ndarray | None = None) -> PreparedPair | None:
-    """The model input of an image and a cloud (no ground truth); None for an empty cloud. With
-    `cloud_frame = "prior"` the points are moved into the camera of `prior` (T_cam_from_cloud)."""
-    ids = subsample_ids(len(points), config.max_points, rng)
+    """The model input of an image and a cloud (no ground truth; `test_max_points` of its points); None
+    for an empty cloud. With `cloud_frame = "prior"` the points are moved into the camera of `prior`
+    (T_cam_from_cloud)."""
+    ids = subsample_ids(len(points), inference_max_points(config), rng)
     if len(ids) == 0:
         return None
     pts = np.asarray(points, np.float64)[ids]
@@ -145,7 +149,7 @@ def prepare_pair(image: np.ndarray, points: np.ndarray, colors: np.ndarray, conf
 
 
 def _assemble(image: np.ndarray, ids: np.ndarray, pts: np.ndarray, feats: np.ndarray, config: MatrConfig) -> PreparedPair:
-    pyramid = build_pyramid(pts, config.num_stages, config.base_voxel, config.kpconv_radius, config.neighbor_limit)
+    pyramid = build_pyramid(pts, config.num_stages, config.base_voxel, config.kpconv_radius, stage_limits(config), config.fidelity == "official")
     nodes = partition_to_nodes(pts, pyramid.points[-1], config.points_per_node, config.min_node_size)
     h, w = image.shape[:2]
     return PreparedPair(image_array(image, config), (w, h), ids, pts, feats, pyramid, nodes)

@@ -24,14 +24,18 @@ def mutual_topk(scores: Tensor, k: int, largest: bool, col_valid: Tensor | None 
     return mask if col_valid is None else mask & col_valid[:, None, :]
 
 
-def coarse_match(img_feats: Tensor, pcd_feats: Tensor, node_valid: Tensor, k: int, threshold: float, min_pairs: int) -> tuple[Tensor, Tensor]:
-    """(patch indices, node indices): mutual top-k pairs in feature distance that are within
-    `threshold`, or the `min_pairs` closest of them when fewer are."""
+def coarse_match(
+    img_feats: Tensor, pcd_feats: Tensor, node_valid: Tensor, k: int, threshold: float, min_pairs: int, patch_valid: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """(patch indices, node indices): mutual top-k pairs in feature distance among the valid nodes (and
+    the valid patches, where `patch_valid` is given) that are within `threshold`, or the `min_pairs`
+    closest of them when fewer are."""
     nodes = torch.nonzero(node_valid).squeeze(1)
-    if len(nodes) == 0 or len(img_feats) == 0:
+    rows = torch.arange(len(img_feats), device=img_feats.device) if patch_valid is None else torch.nonzero(patch_valid).squeeze(1)
+    if len(nodes) == 0 or len(rows) == 0:
         empty = torch.zeros(0, dtype=torch.long, device=img_feats.device)
         return empty, empty
-    dist = feature_distances(img_feats, pcd_feats[nodes])
+    dist = feature_distances(img_feats[rows] if patch_valid is not None else img_feats, pcd_feats[nodes])
     patch, node = torch.nonzero(mutual_topk(dist[None], k, largest=False)[0], as_tuple=True)
     d = dist[patch, node]
     good = d <= threshold
@@ -39,7 +43,7 @@ def coarse_match(img_feats: Tensor, pcd_feats: Tensor, node_valid: Tensor, k: in
     if int(good.sum()) < wanted:
         good = torch.zeros_like(good)
         good[torch.sort(d, stable=True).indices[:wanted]] = True
-    return patch[good], nodes[node[good]]
+    return rows[patch[good]], nodes[node[good]]
 
 
 def fine_match(

@@ -3,6 +3,7 @@ training losses at both levels; inference matching with per-stage timings."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,9 +18,10 @@ from .backbone2d import ImageBackbone, PatchPyramid
 from .backbone3d import PointBackbone, stage_channels
 from .config import MatrConfig
 from .data import MatrBatch, cached_patch_pyramid
+from .layers import LayerStyle
 from .losses import coarse_loss, fine_loss
 from .matching import coarse_match, fine_match
-from .patches import patch_centres
+from .patches import patch_positions
 from .transformer import CrossModalTransformer
 
 
@@ -76,13 +78,25 @@ class MatrModel(nn.Module):
         self.backbone3d = PointBackbone(config, 4 if config.input_color else 1)
         d = config.transformer_dim
         self.transformer = CrossModalTransformer(
-            self.backbone2d.coarse_dim, stage_channels(config)[-1], d, config.transformer_heads, config.transformer_blocks, config.fourier_frequencies
-        )
-        self.patch_pyramid = PatchPyramid(d, config.patch_levels, config.norm_groups)
+            self.backbone2d.coarse_dim, stage_channels(config)[-1], d, config.transformer_heads, config.transformer_blocks, config.fourier_frequencies,
+            grouped_fourier=config.fidelity == "official",
+        )  # fmt: skip
+        self.patch_pyramid = PatchPyramid(d, config.patch_levels, LayerStyle.of(config))
         tables = cached_patch_pyramid(config.image_height, config.image_width, config.coarse_grid, config.patch_levels, config.patch_stride)
         for level, table in enumerate(tables):
             self.register_buffer(f"patch_table_{level}", torch.from_numpy(table), persistent=False)
-        self.register_buffer("patch_xy", torch.from_numpy(patch_centres(config.coarse_grid)), persistent=False)
+        self.register_buffer("patch_xy", torch.from_numpy(patch_positions(config.coarse_grid, config.fidelity)), persistent=False)
+        if config.fidelity == "official":  # calibrated on the training data: stored with the weights
+            limits = config.neighbor_limits or (0,) * config.num_stages
+            self.register_buffer("neighbor_limits", torch.tensor(limits, dtype=torch.long))
+
+    def calibrated_config(self) -> MatrConfig:
+        """The config with the neighbour limits this model's weights hold (official fidelity; the
+        config as it is otherwise, or while the stored limits are unset)."""
+        stored = tuple(int(n) for n in getattr(self, "neighbor_limits", ()))
+        if not stored or min(stored) < 1:
+            return self.config
+        return dataclasses.replace(self.config, neighbor_limits=stored)
 
     @property
     def patch_tables(self) -> list[Tensor]:
@@ -137,7 +151,7 @@ class MatrModel(nn.Module):
             img_coarse, img_fine, pcd_coarse, pcd_fine = self.backbones(batch)
         with clock("coarse_matching"):
             patch_feats, node_feats = self.fuse(img_coarse, pcd_coarse, batch.pyramid.points[-1])
-            patches, nodes = coarse_match(patch_feats, node_feats, batch.node_valid, cfg.coarse_topk, cfg.coarse_threshold, cfg.coarse_min_pairs)
+            patches, nodes = coarse_match(patch_feats, node_feats, batch.node_valid, cfg.coarse_topk, cfg.coarse_threshold, cfg.coarse_min_pairs, batch.patch_valid)
         with clock("fine_matching"):
             pixels = F.normalize(img_fine[0].flatten(1).t(), dim=1)
             points = F.normalize(pcd_fine, dim=1)

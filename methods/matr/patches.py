@@ -29,9 +29,16 @@ def patch_pyramid(height: int, width: int, coarse_grid: tuple[int, int], levels:
     return [patch_pixels(height, width, grid, stride) for grid in patch_grids(coarse_grid, levels)]
 
 
-def patch_centres(grid: tuple[int, int]) -> np.ndarray:
-    """(rows * cols, 2) patch centres as (u, v) in [-1, 1] image coordinates (the 2D positional input)."""
+def patch_positions(grid: tuple[int, int], fidelity: str) -> np.ndarray:
+    """(rows * cols, 2) patch positions, row-major (the 2D positional input): project = centres as
+    (u, v) in [-1, 1] image coordinates; official = (row, col) on a corner-aligned [0, 1] grid
+    (vision3d's normalised `create_meshgrid`: linspace(0, 1, rows) x linspace(0, 1, cols))."""
     rows, cols = grid
+    if fidelity == "official":
+        r = np.linspace(0.0, 1.0, rows, dtype=np.float32)
+        c = np.linspace(0.0, 1.0, cols, dtype=np.float32)
+        rr, cc = np.meshgrid(r, c, indexing="ij")
+        return np.stack([rr.reshape(-1), cc.reshape(-1)], 1)
     u = (np.arange(cols) + 0.5) / cols * 2 - 1
     v = (np.arange(rows) + 0.5) / rows * 2 - 1
     uu, vv = np.meshgrid(u, v)

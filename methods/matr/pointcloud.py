@@ -3,16 +3,25 @@ stages with their radius neighbours, pooling and upsampling indices, and the poi
 
 Index conventions: neighbour tables are (M, H) int64 indices into the support points, padded with the
 support size N (a "shadow" index the model maps to a zero feature). Every table is sorted by distance.
+
+Upsampling (decoder) weights: project = the 3 nearest coarser points, 1/d; official (vision3d's
+`knn_interpolate_pack_mode`) = every coarser point within the coarser stage's radius (at most its
+neighbour limit), 1/d^2. Neighbour limits: one fixed limit (project) or per stage, calibrated on
+training clouds as vision3d's `calibrate_neighbors_pack_mode` does (official).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-UPSAMPLE_K = 3  # coarser points a finer point interpolates from (inverse-distance weights)
+UPSAMPLE_K = 3  # project: coarser points a finer point interpolates from (inverse-distance weights)
+RADIUS_EPS = 1e-8  # official radius upsampling: w = 1 / (d^2 + eps), normalised by (sum w + eps)
+CALIBRATION_KEEP = 0.8  # official: the neighbour limit keeps this share of the calibration neighbourhoods
+CALIBRATION_SAMPLES = 2000  # official: calibration stops once every stage has counted more points
 
 
 @dataclass
@@ -68,17 +77,58 @@ def knn_interpolation(queries: np.ndarray, support: np.ndarray, k: int = UPSAMPL
     return idx, (weights / weights.sum(1, keepdims=True)).astype(np.float32)
 
 
-def build_pyramid(points: np.ndarray, num_stages: int, base_voxel: float, radius_voxels: float, limit: int) -> PointPyramid:
-    """Stage 0 = the input points, stage s > 0 = grid subsample at base_voxel * 2**s; neighbours within
-    base_voxel * radius_voxels * 2**s; the strided convolution into stage s+1 uses stage s's radius."""
+def radius_interpolation(queries: np.ndarray, support: np.ndarray, radius: float, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """(M, limit) indices of the support points within `radius` of each query (padded with
+    len(support)) and their weights 1/(d^2 + eps) / (sum + eps), 0 on the padding (float32)."""
+    idx = radius_neighbors(queries, support, radius, limit)
+    padded = np.concatenate([support, np.zeros((1, 3), np.float32)]).astype(np.float32)
+    sq = ((queries.astype(np.float32)[:, None, :] - padded[idx]) ** 2).sum(-1)
+    weights = (idx < len(support)).astype(np.float32) / (sq + np.float32(RADIUS_EPS))
+    return idx, (weights / (weights.sum(1, keepdims=True) + np.float32(RADIUS_EPS))).astype(np.float32)
+
+
+def pyramid_levels(points: np.ndarray, num_stages: int, base_voxel: float) -> list[np.ndarray]:
+    """Stage 0 = the input points, stage s > 0 = grid subsample at base_voxel * 2**s."""
     levels = [np.asarray(points, np.float32)]
     for s in range(1, num_stages):
         levels.append(grid_subsample(levels[-1], base_voxel * 2**s))
+    return levels
+
+
+def build_pyramid(
+    points: np.ndarray, num_stages: int, base_voxel: float, radius_voxels: float, limits: Sequence[int], radius_upsampling: bool = False
+) -> PointPyramid:
+    """The stages of `pyramid_levels`; neighbours within base_voxel * radius_voxels * 2**s, at most
+    limits[s]; the strided convolution into stage s+1 uses stage s's radius and limit; upsampling as in
+    the module docstring."""
+    levels = pyramid_levels(points, num_stages, base_voxel)
     radii = [base_voxel * radius_voxels * 2**s for s in range(num_stages)]
-    neighbors = [radius_neighbors(p, p, r, limit) for p, r in zip(levels, radii)]
-    pooling = [radius_neighbors(levels[s + 1], levels[s], radii[s], limit) for s in range(num_stages - 1)]
-    ups = [knn_interpolation(levels[s], levels[s + 1]) for s in range(num_stages - 1)]
+    neighbors = [radius_neighbors(p, p, r, n) for p, r, n in zip(levels, radii, limits)]
+    pooling = [radius_neighbors(levels[s + 1], levels[s], radii[s], limits[s]) for s in range(num_stages - 1)]
+    if radius_upsampling:
+        ups = [radius_interpolation(levels[s], levels[s + 1], radii[s + 1], limits[s + 1]) for s in range(num_stages - 1)]
+    else:
+        ups = [knn_interpolation(levels[s], levels[s + 1]) for s in range(num_stages - 1)]
     return PointPyramid(levels, neighbors, pooling, [u[0] for u in ups], [u[1] for u in ups])
+
+
+def calibrate_neighbor_limits(clouds: Iterable[np.ndarray], num_stages: int, base_voxel: float, radius_voxels: float) -> tuple[int, ...]:
+    """Per-stage neighbour limits from training clouds, as vision3d's `calibrate_neighbors_pack_mode`:
+    the histogram of every point's neighbour count per stage (counts up to the ball's capacity
+    ceil(4/3 pi (radius_voxels + 1)^3), a count at the capacity itself left out), over clouds until
+    every stage has counted more than CALIBRATION_SAMPLES points; the limit is how many counts lie
+    below CALIBRATION_KEEP of the total."""
+    capacity = int(np.ceil(4 / 3 * np.pi * (radius_voxels + 1) ** 3))
+    hists = np.zeros((num_stages, capacity), np.int64)
+    for points in clouds:
+        levels = pyramid_levels(points, num_stages, base_voxel)
+        for s, level in enumerate(levels):
+            table = radius_neighbors(level, level, base_voxel * radius_voxels * 2**s, capacity)
+            hists[s] += np.bincount((table < len(level)).sum(1), minlength=capacity)[:capacity]
+        if hists.sum(1).min() > CALIBRATION_SAMPLES:
+            break
+    cum = np.cumsum(hists.T, axis=0)
+    return tuple(int(n) for n in np.sum(cum < CALIBRATION_KEEP * cum[-1], axis=0))
 
 
 def partition_to_nodes(points: np.ndarray, nodes: np.ndarray, per_node: int, min_size: int) -> NodePartition:

@@ -40,11 +40,12 @@ class AttentionLayer(nn.Module):
 class CrossModalTransformer(nn.Module):
     """Fuses (P, C_img) patch features and (N, C_pcd) node features into (P, dim) and (N, dim)."""
 
-    def __init__(self, img_dim: int, pcd_dim: int, dim: int, heads: int, blocks: tuple[str, ...], frequencies: int):
+    def __init__(self, img_dim: int, pcd_dim: int, dim: int, heads: int, blocks: tuple[str, ...], frequencies: int, grouped_fourier: bool = False):
         super().__init__()
         self.blocks = blocks
         self.img_in, self.pcd_in = nn.Linear(img_dim, dim), nn.Linear(pcd_dim, dim)
-        self.img_pos, self.pcd_pos = FourierEncoding(2, dim, frequencies), FourierEncoding(3, dim, frequencies)
+        self.img_pos = FourierEncoding(2, dim, frequencies, grouped_fourier)
+        self.pcd_pos = FourierEncoding(3, dim, frequencies, grouped_fourier)
         self.layers = nn.ModuleList(AttentionLayer(dim, heads) for _ in blocks)
         self.out = nn.Linear(dim, dim)
 
