@@ -16,6 +16,7 @@ from i2pbench.config import ConfigError, from_mapping, to_mapping
 from i2pbench.methods.matr.config import PRESETS, MatrConfig, training_key, training_key_fields
 from i2pbench.methods.matr.gt_matches import MatchGeometry, coarse_overlaps, fine_matches
 from i2pbench.methods.matr.kpconv import KPConv, kernel_points
+from i2pbench.methods.matr.layers import LayerStyle
 from i2pbench.methods.matr.losses import circle_loss
 from i2pbench.methods.matr.matching import fine_match, mutual_topk
 from i2pbench.methods.matr.patches import patch_pixels, patch_pyramid
@@ -53,7 +54,7 @@ def test_config_is_strict_and_checked():
 def test_training_key_ignores_exactly_the_inference_only_fields():
     base = MatrConfig()
     inference = {f.name for f in dataclasses.fields(MatrConfig) if f.metadata.get("inference_only")}
-    assert {"topk", "coarse_topk", "coarse_threshold", "coarse_min_pairs", "fine_topk", "fine_threshold"} == inference
+    assert {"topk", "coarse_topk", "coarse_threshold", "coarse_min_pairs", "fine_topk", "fine_threshold", "test_max_points"} == inference
     changed = dataclasses.replace(base, topk=50, coarse_threshold=0.5, fine_threshold=0.1, fine_topk=1, coarse_topk=3, coarse_min_pairs=10)
     assert training_key_fields(changed) == training_key_fields(base) and training_key(changed) == training_key(base)
     assert not inference & set(training_key_fields(base))
@@ -72,7 +73,7 @@ def test_kpconv_equals_a_dense_sum_over_the_ball():
     queries = torch.from_numpy(RNG.uniform(-0.8, 0.8, (9, 3))).float()
     feats = torch.randn(40, 5)
     radius, sigma = 0.7, 0.5
-    conv = KPConv(5, 4, 7, radius, sigma)
+    conv = KPConv(5, 4, 7, radius, sigma, LayerStyle.of(MatrConfig()))
     neighbors = torch.from_numpy(radius_neighbors(queries.numpy(), support.numpy(), radius, 40))
     out = conv(queries, support, feats, neighbors)
     kernel = torch.from_numpy(kernel_points(radius, 7)).float()
@@ -120,7 +121,7 @@ def test_radius_neighbors_are_the_nearest_inside_the_ball():
 
 def test_pyramid_levels_and_tables():
     pts = RNG.uniform(0, 2, (3000, 3)).astype(np.float32)
-    p = build_pyramid(pts, 3, 0.1, 2.5, 12)
+    p = build_pyramid(pts, 3, 0.1, 2.5, [12] * 3)
     assert [len(x) for x in p.points][0] == 3000 and len(p.points[1]) > len(p.points[2]) > 0
     assert p.neighbors[1].shape == (len(p.points[1]), 12) and p.pooling[0].shape == (len(p.points[1]), 12)
     assert p.pooling[1].max() <= len(p.points[1])

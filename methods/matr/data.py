@@ -109,6 +109,14 @@ def image_array(image: np.ndarray, config: MatrConfig) -> np.ndarray:
     return (gray - gray.mean())[None]
 
 
+def patch_validity(depth_m: np.ndarray, config: MatrConfig) -> np.ndarray:
+    """(P,) bool over the patches of every level (model-input size `depth_m`): some pixel of the patch's
+    fine-matching table has a depth in (0, depth_limit] (MATR's `img_node_masks`)."""
+    valid = ((depth_m > 0) & (depth_m <= config.depth_limit)).reshape(-1)
+    tables = cached_patch_pyramid(config.image_height, config.image_width, config.coarse_grid, config.patch_levels, config.patch_stride)
+    return np.concatenate([valid[table].any(1) for table in tables])
+
+
 def point_features(colors: np.ndarray, config: MatrConfig) -> np.ndarray:
     """(N, 4) [1, r, g, b] with colours in [0, 1], or (N, 1) ones without input_color."""
     ones = np.ones((len(colors), 1), np.float32)

@@ -98,6 +98,12 @@ class MatrModel(nn.Module):
             return self.config
         return dataclasses.replace(self.config, neighbor_limits=stored)
 
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """nn.Module's, then the config takes the neighbour limits the weights hold (`calibrated_config`)."""
+        result = super().load_state_dict(state_dict, strict, assign)
+        self.config = self.calibrated_config()
+        return result
+
     @property
     def patch_tables(self) -> list[Tensor]:
         return [getattr(self, f"patch_table_{level}") for level in range(self.config.patch_levels)]

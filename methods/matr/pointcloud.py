@@ -81,10 +81,16 @@ def radius_interpolation(queries: np.ndarray, support: np.ndarray, radius: float
     """(M, limit) indices of the support points within `radius` of each query (padded with
     len(support)) and their weights 1/(d^2 + eps) / (sum + eps), 0 on the padding (float32)."""
     idx = radius_neighbors(queries, support, radius, limit)
+    return idx, radius_weights(queries, support, idx)
+
+
+def radius_weights(queries: np.ndarray, support: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """The official upsampling weights of the (M, H) neighbour table `idx` (len(support) = padding):
+    1/(d^2 + eps), normalised by (sum + eps), 0 on the padding; float32 as vision3d computes them."""
     padded = np.concatenate([support, np.zeros((1, 3), np.float32)]).astype(np.float32)
     sq = ((queries.astype(np.float32)[:, None, :] - padded[idx]) ** 2).sum(-1)
     weights = (idx < len(support)).astype(np.float32) / (sq + np.float32(RADIUS_EPS))
-    return idx, (weights / (weights.sum(1, keepdims=True) + np.float32(RADIUS_EPS))).astype(np.float32)
+    return (weights / (weights.sum(1, keepdims=True) + np.float32(RADIUS_EPS))).astype(np.float32)
 
 
 def pyramid_levels(points: np.ndarray, num_stages: int, base_voxel: float) -> list[np.ndarray]:

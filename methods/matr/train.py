@@ -10,6 +10,7 @@ resumed training continues exactly as an uninterrupted one would have.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -21,17 +22,20 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from i2pbench.convert.overlap import sample_overlap
 from i2pbench.geometry import perturb_pose, seed_for
 from i2pbench.metrics import inlier_ratio_3d, metric_scale
 from i2pbench.sample import Sample
 
 from . import checkpoint
 from .config import MatrConfig, training_key
-from .data import TrainingPairs, collate
+from .data import TrainingPairs, collate, subsample_ids
 from .inference import Correspondences, correspondences
 from .model import MatrModel
+from .pointcloud import calibrate_neighbor_limits
 
 VALIDATION_RADIUS_M = 0.05  # the IR radius of MATR's evaluation
+CALIBRATION_STREAM = 7351  # random stream of the calibration subsample (seeded with the training seed)
 
 
 def training_seed(config: MatrConfig, fit_seed: int) -> int:
@@ -56,6 +60,31 @@ def split_by_fragment(fragments: Sequence[tuple[str, ...]], fraction: float) -> 
     train = [k for k, f in enumerate(fragments) if f not in held]
     val = [k for k, f in enumerate(fragments) if f in held]
     return train, val
+
+
+def with_calibrated_limits(config: MatrConfig, samples: Sequence[Sample], indices: Sequence[int], seed: int) -> MatrConfig:
+    """Official fidelity without `neighbor_limits`: the config with limits calibrated on the training
+    clouds (each subsampled to max_points, in order, until the calibration has seen enough points);
+    otherwise the config as it is."""
+    if config.fidelity != "official" or config.neighbor_limits:
+        return config
+    rng = np.random.default_rng([seed, CALIBRATION_STREAM])
+    clouds = (samples[k].points[subsample_ids(len(samples[k].points), config.max_points, rng)] for k in indices)
+    return dataclasses.replace(config, neighbor_limits=calibrate_neighbor_limits(clouds, config.num_stages, config.base_voxel, config.kpconv_radius))
+
+
+def overlapping_pairs(samples: Sequence[Sample], indices: Sequence[int], min_overlap: float) -> list[int]:
+    """The indices whose sample's image-cloud overlap (stored, else recomputed) is at least `min_overlap`."""
+    if min_overlap <= 0:
+        return list(indices)
+    kept = []
+    for k in indices:
+        value = samples[k].overlap
+        if not np.isfinite(value):
+            value = sample_overlap(samples[k])
+        if value >= min_overlap:
+            kept.append(k)
+    return kept
 
 
 def run_epoch(model: MatrModel, loader: DataLoader, optimizer: torch.optim.Optimizer, device: torch.device, epoch: int) -> dict[str, float]:
@@ -151,8 +180,10 @@ def train(
     seed = training_seed(config, fit_seed)
     fragments = [fragment_of(samples[k]) for k in range(len(samples))]
     train_idx, val_idx = split_by_fragment(fragments, config.val_fraction)
+    train_idx = overlapping_pairs(samples, train_idx, config.min_pair_overlap)
     if not train_idx:
-        raise ValueError("matr: no training samples")
+        raise ValueError(f"matr: no training samples (min_pair_overlap {config.min_pair_overlap})")
+    config = with_calibrated_limits(config, samples, train_idx, seed)
     val_samples = [samples[k] for k in val_idx[:: max(1, math.ceil(len(val_idx) / config.val_max_samples))]][: config.val_max_samples]
 
     model, optimizer, scheduler = build_training(config, seed, device, recipe.model)
