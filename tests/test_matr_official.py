@@ -4,7 +4,6 @@ code's state dict (tests/data/matr_official, README there) loads through the doc
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -140,3 +139,93 @@ def test_neighbour_limits_are_calibrated_as_the_official_code_does():
     x = load_numpy(str(FIXTURE / "inputs.safetensors"))
     clouds = [x[f"calibration_points_{j}"] for j in range(3)]
     assert calibrate_neighbor_limits(clouds, STAGES, 0.025, 2.5) == tuple(int(n) for n in x["neighbor_limits"])
+
+
+# ---------------------------------------------------------------- project fidelity stays as it was
+
+TINY = Path(__file__).parent / "data" / "matr_tiny"
+PINNED = FIXTURE / "tiny_pinned_predictions.npz"
+
+
+def tiny_predictions() -> dict[str, np.ndarray]:
+    """The shipped tiny model (fidelity project) on fixed synthetic inputs, with the sha256 of its weights."""
+    import hashlib
+    import json
+
+    from i2pbench.config import from_mapping
+    from i2pbench.methods.matr.inference import correspondences
+    from i2pbench.methods.matr.method import Matr
+
+    method = Matr(from_mapping(MatrConfig, json.loads((TINY / "config.json").read_text())["config"], str(TINY)))
+    method.load(TINY)
+    rng = np.random.default_rng(7)
+    image = (rng.random((120, 160, 3)) * 255).astype(np.uint8)
+    points = (rng.random((4000, 3)) * [3, 2, 1] + [-1.5, -1, 1.5]).astype(np.float32)
+    colors = (rng.random((4000, 3)) * 255).astype(np.uint8)
+    found = correspondences(method.model, "pin", image, points, colors, torch.device("cpu"), np.eye(4))
+    sha = hashlib.sha256((TINY / "model.safetensors").read_bytes()).hexdigest()
+    return {"pixels": found.pixels, "points": found.points, "scores": found.scores, "weights_sha256": np.array(sha)}
+
+
+def test_the_tiny_reference_model_predicts_exactly_what_it_did_before_the_fidelity_switch():
+    pinned = np.load(PINNED)
+    now = tiny_predictions()
+    assert str(now["weights_sha256"]) == str(pinned["weights_sha256"]), (
+        f"tests/data/matr_tiny holds other weights than {PINNED.name} was made with: regenerate it (python tests/test_matr_official.py)"
+    )
+    assert len(now["pixels"]) > 50
+    for key in ("pixels", "points", "scores"):
+        assert np.array_equal(now[key], pinned[key]), f"tiny model {key} changed"
+
+
+def test_an_official_checkpoint_file_loads_and_predicts(tmp_path):
+    config = fixture_config()
+    official = load_file(str(FIXTURE / "official_state.safetensors"))
+    path = tmp_path / "2d3dmatr-7scenes.pth"
+    torch.save({"model": {f"module.{k}": v.float() for k, v in official.items()}, "metadata": {"epoch": 20, "total_steps": 1}}, path)
+    model = MatrModel(config)
+    model.load_state_dict({**project_state(read_official_checkpoint(path)), "neighbor_limits": model.neighbor_limits})
+    with torch.no_grad():
+        matches, _ = model.eval().match(fixture_batch(config))
+    theirs = load_file(str(FIXTURE / "outputs.safetensors"))
+    assert set(zip(matches.pixels.tolist(), matches.points.tolist())) == set(zip(theirs["img_corr_indices"].tolist(), theirs["pcd_corr_indices"].tolist()))
+
+
+def test_fit_with_weights_imports_the_official_checkpoint_and_the_method_predicts(tmp_path):
+    from i2pbench.methods.matr.checkpoint import check_or_write_config
+    from i2pbench.methods.matr.inference import correspondences
+    from i2pbench.methods.matr.method import Matr
+    from i2pbench.methods.matr.train import MATR_RECIPE, import_official
+
+    path = tmp_path / "official.pth"
+    torch.save({"model": {k: v.float() for k, v in load_file(str(FIXTURE / "official_state.safetensors")).items()}}, path)
+    config = fixture_config(weights=str(path))
+    check_or_write_config(tmp_path / "work", config)
+    import_official(config, tmp_path / "work", torch.device("cpu"), MATR_RECIPE)
+    method = Matr(config)
+    method.load(tmp_path / "work")
+    assert method.model.config.neighbor_limits == config.neighbor_limits
+    x = load_numpy(str(FIXTURE / "inputs.safetensors"))
+    image = np.repeat(((x["image"] - x["image"].min()) * 255).astype(np.uint8)[..., None], 3, 2)
+    found = correspondences(method.model, "fixture", image, x["points"], np.zeros((len(x["points"]), 3), np.uint8), torch.device("cpu"), None)
+    assert len(found.pixels) > 0 and np.isfinite(found.scores).all() and found.points.shape[1] == 3
+
+
+class _Code:  # a pickled object: torch.load(weights_only=True) must refuse it
+    pass
+
+
+def test_a_checkpoint_with_pickled_code_is_refused_by_name(tmp_path):
+    path = tmp_path / "pickled.pth"
+    torch.save({"model": {"w": torch.zeros(1)}, "trainer": _Code()}, path)
+    with pytest.raises(ValueError, match="pickled.pth: refused, the checkpoint needs pickled code"):
+        read_official_checkpoint(path)
+    with pytest.raises(ValueError, match="not a 2D3D-MATR checkpoint"):
+        torch.save([1, 2], tmp_path / "list.pth")
+        read_official_checkpoint(tmp_path / "list.pth")
+
+
+if __name__ == "__main__":  # regenerate the pin of the tiny model's predictions (after retraining it)
+    torch.set_num_threads(1)
+    np.savez(PINNED, **tiny_predictions())
+    print(f"wrote {PINNED}")

@@ -17,7 +17,7 @@ from i2pbench.methods.matr.config import PRESETS, MatrConfig, training_key, trai
 from i2pbench.methods.matr.gt_matches import MatchGeometry, coarse_overlaps, fine_matches
 from i2pbench.methods.matr.kpconv import KPConv, kernel_points
 from i2pbench.methods.matr.layers import LayerStyle
-from i2pbench.methods.matr.losses import circle_loss
+from i2pbench.methods.matr.losses import circle_loss, coarse_loss, feature_distances, fine_loss, squared_distances
 from i2pbench.methods.matr.matching import fine_match, mutual_topk
 from i2pbench.methods.matr.patches import patch_pixels, patch_pyramid
 from i2pbench.methods.matr.pointcloud import build_pyramid, grid_subsample, partition_to_nodes, radius_neighbors
@@ -90,6 +90,32 @@ def test_kpconv_equals_a_dense_sum_over_the_ball():
     # a limit that pads every row changes nothing: padding neighbours contribute nothing
     padded = torch.cat([neighbors, torch.full((9, 5), 40)], 1)
     torch.testing.assert_close(conv(queries, support, feats, padded), out)
+
+
+def test_official_kpconv_counts_neighbours_with_a_positive_feature_sum_and_adds_its_bias():
+    torch.manual_seed(0)
+    support = torch.from_numpy(RNG.uniform(-1, 1, (40, 3))).float()
+    queries = torch.from_numpy(RNG.uniform(-0.8, 0.8, (9, 3))).float()
+    feats = torch.randn(40, 5)  # about half the rows sum to <= 0
+    radius, sigma = 0.7, 0.5
+    project = KPConv(5, 4, 7, radius, sigma, LayerStyle.of(MatrConfig()))
+    official = KPConv(5, 4, 7, radius, sigma, LayerStyle.of(MatrConfig(fidelity="official")))
+    official.weights.data.copy_(project.weights.data)
+    official.bias.data.copy_(torch.randn(4))
+    neighbors = torch.from_numpy(radius_neighbors(queries.numpy(), support.numpy(), radius, 40))
+    valid = neighbors < 40
+    positive = valid & (torch.cat([feats.sum(1), torch.zeros(1)])[neighbors] > 0)
+    assert (positive.sum(1) < valid.sum(1)).any()  # the two counts differ somewhere
+    expected = project(queries, support, feats, neighbors) * valid.sum(1, keepdim=True).clamp(min=1) / positive.sum(1, keepdim=True).clamp(min=1)
+    torch.testing.assert_close(official(queries, support, feats, neighbors), expected + official.bias, rtol=1e-5, atol=1e-6)
+    assert "kernel" in official.state_dict() and "kernel" not in project.state_dict()  # official checkpoints carry their kernels
+
+
+def test_official_group_rule_keeps_eight_channels_a_group():
+    official, project = LayerStyle.of(MatrConfig(fidelity="official")), LayerStyle.of(MatrConfig())
+    assert [official.groups(c) for c in (16, 32, 64, 128, 256, 1024)] == [2, 4, 8, 16, 32, 32]
+    assert [project.groups(c) for c in (16, 32, 64, 128, 48)] == [16, 32, 32, 32, 16]
+    assert (official.slope, project.slope, official.bias, project.bias) == (0.2, 0.1, True, False)
 
 
 def test_kernel_points_centre_and_shell():
@@ -239,6 +265,46 @@ def test_circle_loss_matches_the_formula():
     assert float(circle_loss(pos, neg, dist, mp, mn, s)) == pytest.approx(expected, rel=1e-5)
     empty = circle_loss(torch.zeros_like(pos), neg, dist.requires_grad_(), mp, mn, s)
     assert empty.item() == 0.0 and empty.requires_grad
+
+
+def test_official_circle_loss_keeps_masked_entries_with_a_zero_logit():
+    dist = torch.tensor([[0.3, 1.0, 1.5], [0.9, 0.2, 0.5]])
+    pos = torch.tensor([[True, False, False], [False, True, False]])
+    neg = torch.tensor([[False, True, True], [True, False, True]])
+    s, mp, mn = 10.0, 0.1, 1.4
+
+    def side(d, p, n):  # vision3d: a masked entry's weight is 0, so its logit is 0 and it adds exp(0) = 1
+        lp = [s * max(0, x - mp) * (x - mp) if q else 0.0 for x, q in zip(d, p)]
+        ln = [s * max(0, mn - x) * (mn - x) if q else 0.0 for x, q in zip(d, n)]
+        return math.log1p(math.exp(math.log(sum(map(math.exp, lp))) + math.log(sum(map(math.exp, ln))))) / s
+
+    rows = [side(dist[i].tolist(), pos[i].tolist(), neg[i].tolist()) for i in range(2)]
+    cols = [side(dist[:, j].tolist(), pos[:, j].tolist(), neg[:, j].tolist()) for j in range(2)]
+    expected = (np.mean(rows) + np.mean(cols)) / 2
+    assert float(circle_loss(pos, neg, dist, mp, mn, s, masked_logit=0.0)) == pytest.approx(expected, rel=1e-5)
+    assert float(circle_loss(pos, neg, dist, mp, mn, s)) != pytest.approx(expected, rel=1e-3)
+
+
+def test_official_losses_use_squared_fine_distances_and_min_overlap_negatives():
+    torch.manual_seed(0)
+    a, b = F.normalize(torch.randn(6, 8), dim=1), F.normalize(torch.randn(6, 8), dim=1)
+    torch.testing.assert_close(squared_distances(a, b), torch.cdist(a, b) ** 2, rtol=1e-4, atol=1e-5)
+    official, project = MatrConfig(fidelity="official"), MatrConfig()
+    d3, d2 = torch.rand(6, 6) * 0.2, torch.rand(6, 6) * 20
+    d3.fill_diagonal_(0.01), d2.fill_diagonal_(1.0)
+    fine = circle_loss((d3 < 0.0375) & (d2 < 8), (d3 > 0.1) | (d2 > 12), squared_distances(a, b), 0.1, 1.4, 24.0, masked_logit=0.0)
+    assert float(fine_loss(a, b, d3, d2, official)) == pytest.approx(float(fine), rel=1e-6)
+    assert float(fine_loss(a, b, d3, d2, project)) != pytest.approx(float(fine), rel=1e-3)
+    # pairs (0, 0) and (1, 0) positive; pair (1, 1) overlaps 0.1 on one side and 0.5 on the other: a
+    # negative (smaller overlap < 0.2) officially, so that row 1 counts; not in the project (larger < 0.2)
+    x, y = F.normalize(torch.randn(2, 8), dim=1), F.normalize(torch.randn(2, 8), dim=1)
+    patches, nodes = torch.tensor([0, 1, 1]), torch.tensor([0, 0, 1])
+    lo, hi = torch.tensor([0.5, 0.5, 0.1]), torch.tensor([0.6, 0.6, 0.5])
+    pos = torch.tensor([[True, False], [True, False]])
+    dist = feature_distances(x, y)
+    for config, neg in ((official, torch.tensor([[False, True], [False, True]])), (project, torch.tensor([[False, True], [False, False]]))):
+        expected = circle_loss(pos, neg, dist, 0.1, 1.4, 40.0, torch.sqrt(torch.tensor([[0.5, 0.0], [0.5, 0.0]])), masked_logit=0.0 if config is official else -1e5)
+        assert float(coarse_loss(x, y, patches, nodes, lo, hi, config)) == pytest.approx(float(expected), rel=1e-6)
 
 
 def test_mutual_topk_against_brute_force():

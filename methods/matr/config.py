@@ -31,7 +31,7 @@ INFERENCE_ONLY = "inference_only"
 CALIBRATED = "calibrated"  # set by training from the training data (stored with the model), never a key
 # Fields added after trained models were first keyed: left out of the training key while they hold
 # the value that computes the older function, so those models keep their key.
-KEY_NEUTRAL = {"fidelity": "project", "min_pair_overlap": 0.0}
+KEY_NEUTRAL = {"fidelity": "project", "min_pair_overlap": 0.0, "weights": ""}
 
 # MATR's sizes, from its public 7-Scenes / RGB-D Scenes V2 configuration (experiments/*/config.py and
 # model.py of minhaolee/2D3DMATR): 640x480 input, 24x32 coarse patches in 3 levels, stride-2 patch
@@ -88,6 +88,10 @@ class MatrConfig:
 
     preset: Literal["tiny", "paper"] = "tiny"
     fidelity: Literal["project", "official"] | None = None  # whose function (module docstring; preset: paper official, tiny project)
+    # An official 2D3D-MATR checkpoint (methods/matr/official.py; fidelity official): `fit` imports its
+    # weights instead of training, with neighbour limits calibrated on the training samples as MATR's test.py
+    # does (unless neighbor_limits is set). "" = train.
+    weights: str = ""
     seed: int = 0  # training seed (combined with FitConfig.seed) and the seed of the inference point subsample
     # image side
     image_width: int | None = None  # model input size: the stored image is resized to it
@@ -213,6 +217,8 @@ class MatrConfig:
             problems.append("val_fraction must lie in [0, 1); num_workers, topk and min_node_size must be >= 0")
         if min(self.aug_rotation_deg, self.aug_translation_m, self.aug_noise_m, self.weight_decay) < 0 or not 0 < self.lr_decay <= 1:
             problems.append("augmentation sizes and weight_decay must be >= 0, lr_decay in (0, 1]")
+        if self.weights and self.fidelity != "official":
+            problems.append("weights (an official checkpoint) needs fidelity = 'official'")
         if self.neighbor_limits and len(self.neighbor_limits) != self.num_stages:
             problems.append(f"neighbor_limits needs one limit per stage ({self.num_stages}), got {list(self.neighbor_limits)}")
         if self.test_max_points < -1 or not 0 <= self.min_pair_overlap <= 1:

@@ -32,6 +32,7 @@ from .config import MatrConfig, training_key
 from .data import TrainingPairs, collate, subsample_ids
 from .inference import Correspondences, correspondences
 from .model import MatrModel
+from .official import project_state, read_official_checkpoint
 from .pointcloud import calibrate_neighbor_limits
 
 VALIDATION_RADIUS_M = 0.05  # the IR radius of MATR's evaluation
@@ -71,6 +72,16 @@ def with_calibrated_limits(config: MatrConfig, samples: Sequence[Sample], indice
     rng = np.random.default_rng([seed, CALIBRATION_STREAM])
     clouds = (samples[k].points[subsample_ids(len(samples[k].points), config.max_points, rng)] for k in indices)
     return dataclasses.replace(config, neighbor_limits=calibrate_neighbor_limits(clouds, config.num_stages, config.base_voxel, config.kpconv_radius))
+
+
+def import_official(config: MatrConfig, workdir: Path, device: torch.device, recipe: Recipe) -> MatrModel:
+    """The model of the official checkpoint `config.weights` (with the config's calibrated neighbour
+    limits), saved as this workdir's final model."""
+    model = recipe.model(config)
+    state = project_state(read_official_checkpoint(config.weights))
+    model.load_state_dict({**state, "neighbor_limits": model.neighbor_limits})
+    checkpoint.save_model(workdir, model, training_key(config), 0)
+    return model.to(device)
 
 
 def overlapping_pairs(samples: Sequence[Sample], indices: Sequence[int], min_overlap: float) -> list[int]:
@@ -184,6 +195,8 @@ def train(
     if not train_idx:
         raise ValueError(f"matr: no training samples (min_pair_overlap {config.min_pair_overlap})")
     config = with_calibrated_limits(config, samples, train_idx, seed)
+    if config.weights:
+        return import_official(config, workdir, device, recipe)
     val_samples = [samples[k] for k in val_idx[:: max(1, math.ceil(len(val_idx) / config.val_max_samples))]][: config.val_max_samples]
 
     model, optimizer, scheduler = build_training(config, seed, device, recipe.model)
