@@ -26,7 +26,17 @@ def caption(run: RunData, note: str) -> str:
     """A table's own note, the samples per method (main prior), the prior, the segmentation and the variant."""
     n = run.main.groupby("method").size()
     counts = ", ".join(f"{m}: {int(n[m])}" for m in run.methods if m in n)
-    return f"{note} Samples per method: {counts}. {prior_text(run)} {segmentation_text(run)} Metrics: {variant(run)}"
+    return f"{note} Samples per method: {counts}. {prior_text(run)} {segmentation_text(run)}{preset_text(run)} Metrics: {variant(run)}"
+
+
+def preset_text(run: RunData) -> str:
+    """The rows of learned methods (config with a `preset`) that did not run the paper's preset and
+    official fidelity, with what they ran; "" when every such row ran the paper's."""
+    methods = run.config.get("methods", {})
+    configs = {label: (methods.get(label) or {}).get("config") or {} for label in run.methods}
+    off = [f"{label}: {c['preset']} preset, {c.get('fidelity', 'project')} fidelity" for label, c in configs.items()
+           if "preset" in c and (c["preset"], c.get("fidelity", "project")) != ("paper", "official")]  # fmt: skip
+    return f" Not the paper's model setup (preset paper, official fidelity): {'; '.join(off)}." if off else ""
 
 
 def variant(run: RunData) -> str:

@@ -229,3 +229,33 @@ if __name__ == "__main__":  # regenerate the pin of the tiny model's predictions
     torch.set_num_threads(1)
     np.savez(PINNED, **tiny_predictions())
     print(f"wrote {PINNED}")
+
+
+# ---------------------------------------------------------------- the paper protocols run the paper's model
+
+PAPER_PROTOCOLS = ["7scenes-cross-scene", "ablation-office", "cross-dataset", "kitti-finetune", "rgbdv2-standard"]
+
+
+def test_every_paper_protocol_resolves_matr_and_hgi2p_to_the_paper_preset():
+    from i2pbench.protocol import load_protocol, shipped_protocols
+    from i2pbench.runplan import resolve_methods
+
+    assert sorted(set(shipped_protocols()) - {"demo"}) == PAPER_PROTOCOLS
+    for name in PAPER_PROTOCOLS:
+        specs = resolve_methods(["matr", "hgi2p"], load_protocol(name), {})
+        assert [(s.config["preset"], s.config["fidelity"], s.config["input_color"], s.config["cloud_frame"]) for s in specs] == [("paper", "official", False, "stored")] * 2, name
+        tiny = resolve_methods(["matr"], load_protocol(name), {"matr": {"preset": "tiny"}})[0].config
+        assert (tiny["preset"], tiny["fidelity"], tiny["image_width"]) == ("tiny", "project", 160), name
+
+
+def test_the_caption_names_rows_that_did_not_run_the_paper_preset():
+    from types import SimpleNamespace
+
+    from reports.captions import preset_text
+
+    config = {"methods": {"matr": {"config": {"preset": "tiny", "fidelity": "project"}}, "hgi2p": {"config": {"preset": "paper", "fidelity": "official"}},
+                          "p2p": {"config": {}}}}  # fmt: skip
+    text = preset_text(SimpleNamespace(config=config, methods=["matr", "hgi2p", "p2p"]))
+    assert "matr: tiny preset, project fidelity" in text and "hgi2p" not in text and "p2p" not in text
+    config["methods"]["matr"]["config"] = {"preset": "paper", "fidelity": "official"}
+    assert preset_text(SimpleNamespace(config=config, methods=["matr", "hgi2p", "p2p"])) == ""
