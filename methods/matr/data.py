@@ -93,6 +93,9 @@ class MatrBatch:
         return type(self)(**{f.name: move(getattr(self, f.name)) for f in fields(self)})
 
 
+BT709_LUMA = np.array([0.2125, 0.7154, 0.0721])  # skimage.color.rgb2gray
+
+
 @lru_cache(maxsize=8)
 def cached_patch_pyramid(height: int, width: int, coarse_grid: tuple[int, int], levels: int, stride: int) -> tuple[np.ndarray, ...]:
     """`patch_pyramid`, computed once per image layout."""
@@ -101,11 +104,15 @@ def cached_patch_pyramid(height: int, width: int, coarse_grid: tuple[int, int], 
 
 def image_array(image: np.ndarray, config: MatrConfig) -> np.ndarray:
     """(C, H, W) float32 model input: RGB in [-1, 1], or (input_color off) the grey image in [0, 1]
-    minus its mean (as MATR), resized to the model size."""
+    minus its mean (as MATR; official fidelity: BT.709 grey as skimage, project: OpenCV's BT.601),
+    resized to the model size."""
     resized = cv2.resize(np.ascontiguousarray(image), (config.image_width, config.image_height), interpolation=cv2.INTER_AREA)
     if config.input_color:
         return (resized.astype(np.float32) / 127.5 - 1.0).transpose(2, 0, 1).copy()
-    gray = cv2.cvtColor(resized, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    if config.fidelity == "official":  # skimage's rgb2gray (BT.709 luma), as vision3d reads 7-Scenes
+        gray = (resized.astype(np.float64) / 255.0 @ BT709_LUMA).astype(np.float32)
+    else:
+        gray = cv2.cvtColor(resized, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
     return (gray - gray.mean())[None]
 
 
