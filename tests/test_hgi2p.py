@@ -127,6 +127,22 @@ def test_every_stage_has_the_expected_shapes_and_finite_values(batch):
     assert edges.shape == (m, n) and torch.allclose(edges.sum(1)[b.prior_mask.sum(1) > 0], torch.ones(int((b.prior_mask.sum(1) > 0).sum())))
 
 
+def test_the_official_fidelity_runs_every_stage_of_hgi2p(train_samples):
+    # MATR's switches under hgi2p: official layers, losses and matching, the stored cloud frame, grey input
+    cfg = _config(**NOISE, fidelity="official", neighbor_limits=[20, 24, 28])
+    assert (cfg.input_color, cfg.cloud_frame, cfg.coarse_topk, cfg.fine_topk) == (False, "stored", 3, 1)
+    b = collate([HgTrainingPairs(train_samples, [0], cfg, seed=0)[0]])
+    assert b.image.shape[1] == 1 and b.feats.shape[1] == 1
+    torch.manual_seed(0)
+    model = HgI2PModel(cfg)
+    losses = model.losses(b)
+    assert all(torch.isfinite(v) and v > 0 for v in losses.values())
+    losses["loss"].backward()
+    assert model.backbone2d.stem_skip.weight.grad is not None and torch.isfinite(model.backbone2d.stem_skip.weight.grad).all()
+    matches, timings = model.match(b)
+    assert {"mp_mining", "he_adapting", "fine_matching"} <= set(timings) and torch.isfinite(matches.scores).all()
+
+
 def test_gradients_reach_mp_mining_and_he_adapting(batch):
     cfg, b = batch
     torch.manual_seed(0)
