@@ -1,6 +1,8 @@
 """Benchmark of the `matr` method: inference latency per stage and peak memory, and training samples/s,
 for the `tiny` preset at its own input size and on a 640x480 image with 3e4 points, and for the
-`paper` preset on the latter (untrained weights: the cost does not depend on them).
+`paper` preset on the latter at both fidelities (official: its default, with neighbour limits
+calibrated on the case's samples; project: the layers before the fidelity switch), untrained weights
+(the cost does not depend on them).
 
 Run: .venv/bin/python bench/bench_matr.py [--device cpu] [--repeats 3] [--train-steps 6] [--threads 0]
 Inputs are synthetic rooms (`i2pbench synth` + the 7scenes converter) made in a temporary folder.
@@ -24,10 +26,11 @@ import numpy as np
 from tabulate import tabulate
 
 STAGES = ("preprocess", "backbones", "coarse_matching", "fine_matching")
-CASES = [  # label, preset, stored image width, height, cloud points
-    ("tiny @ 160x120, 6e3 pts", "tiny", 160, 120, 6000),
-    ("tiny @ 640x480, 3e4 pts", "tiny", 640, 480, 30000),
-    ("paper @ 640x480, 3e4 pts", "paper", 640, 480, 30000),
+CASES = [  # label, config keys, stored image width, height, cloud points
+    ("tiny @ 160x120, 6e3 pts", {"preset": "tiny"}, 160, 120, 6000),
+    ("tiny @ 640x480, 3e4 pts", {"preset": "tiny"}, 640, 480, 30000),
+    ("paper, project fidelity @ 640x480, 3e4 pts", {"preset": "paper", "fidelity": "project"}, 640, 480, 30000),
+    ("paper, official fidelity @ 640x480, 3e4 pts", {"preset": "paper"}, 640, 480, 30000),
 ]
 
 
@@ -48,19 +51,20 @@ def make_data(root: Path, width: int, height: int, points: int) -> Path:
 
 def run_case(args: tuple) -> dict:
     """Latency, peak memory and training throughput of one case (in a fresh process)."""
-    preset, data, device, repeats, train_steps, threads = args
+    keys, data, device, repeats, train_steps, threads = args
     import torch
 
     from i2pbench.method import view_fields, SampleView
     from i2pbench.methods.matr import Matr, MatrConfig
     from i2pbench.methods.matr.data import collate, prepare_training_pair
-    from i2pbench.methods.matr.train import build_training
+    from i2pbench.methods.matr.train import build_training, with_calibrated_limits
     from i2pbench.reader import SampleReader
 
     if threads:
         torch.set_num_threads(threads)
     samples = list(SampleReader(data))
-    config = MatrConfig(preset=preset, fine_threshold=0.0)  # untrained weights: let the fine stage produce pairs
+    config = MatrConfig(**keys, fine_threshold=0.0)  # untrained weights: let the fine stage produce pairs
+    config = with_calibrated_limits(config, samples, range(len(samples)), 0)
     method = Matr(config)
     method.device = device
     method.model, optimizer, _ = build_training(config, 0, torch.device(device))
@@ -121,11 +125,11 @@ def main() -> None:
     rows = []
     context = multiprocessing.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp:
-        for label, preset, width, height, points in CASES:
+        for label, keys, width, height, points in CASES:
             data = make_data(Path(tmp), width, height, points)
-            steps = args.paper_train_steps if preset == "paper" else args.train_steps
+            steps = args.paper_train_steps if keys["preset"] == "paper" else args.train_steps
             with context.Pool(1) as pool:
-                r = pool.apply(run_case, ((preset, data, args.device, args.repeats, steps, args.threads),))
+                r = pool.apply(run_case, ((keys, data, args.device, args.repeats, steps, args.threads),))
             ms = {s: 1000 * r["stages"][s] for s in STAGES}
             rows.append([label, r["points"], *ms.values(), sum(ms.values()), r["before_mb"], r["inference_peak_mb"], r["training_peak_mb"], r["train_samples_per_s"]])
     headers = ["case", "cloud pts", *[f"{s} ms" for s in STAGES], "total ms", "MB before", "peak MB predict", "peak MB +train", "train samples/s"]
