@@ -15,6 +15,7 @@ from safetensors.torch import load_file
 from i2pbench.methods.matr.backbone3d import PyramidTensors
 from i2pbench.methods.matr.config import MatrConfig
 from i2pbench.methods.matr.data import MatrBatch, patch_validity
+from i2pbench.methods.matr.matching import coarse_match
 from i2pbench.methods.matr.model import MatrModel
 from i2pbench.methods.matr.official import project_state, read_official_checkpoint
 from i2pbench.methods.matr.pointcloud import calibrate_neighbor_limits, partition_to_nodes, radius_weights
@@ -128,8 +129,6 @@ def test_coarse_and_fine_matches_are_the_official_ones(run):
 
 
 def _coarse(run):
-    from i2pbench.methods.matr.matching import coarse_match
-
     _, ours, _, batch = run
     cfg = fixture_config()
     return coarse_match(ours["img_feats_c"], ours["pcd_feats_c"], batch.node_valid, cfg.coarse_topk, cfg.coarse_threshold, cfg.coarse_min_pairs, batch.patch_valid)

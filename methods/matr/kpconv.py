@@ -60,8 +60,8 @@ class KPConv(nn.Module):
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, radius: float, sigma: float, style: LayerStyle):
         super().__init__()
         self.sigma = sigma
-        self.count_nonzero = style.bias  # official: normalise by the neighbours with a positive feature sum
-        self.register_buffer("kernel", torch.from_numpy(kernel_points(radius, kernel_size)).float(), persistent=style.bias)
+        self.count_positive = style.official  # normalise by the neighbours with a positive feature sum
+        self.register_buffer("kernel", torch.from_numpy(kernel_points(radius, kernel_size)).float(), persistent=style.official)
         self.weights = nn.Parameter(torch.empty(kernel_size, in_channels, out_channels))
         nn.init.kaiming_uniform_(self.weights, a=math.sqrt(5))
         self.bias = nn.Parameter(torch.zeros(out_channels)) if style.bias else None
@@ -78,7 +78,7 @@ class KPConv(nn.Module):
         feats = gather(s_feats, neighbors)  # (M, H, C_in)
         weighted = torch.einsum("mhk,mhc->mkc", influence, feats)  # (M, K, C_in)
         out = torch.einsum("mkc,kcd->md", weighted, self.weights)
-        counted = feats.sum(-1) > 0 if self.count_nonzero else valid
+        counted = feats.sum(-1) > 0 if self.count_positive else valid
         out = out / counted.sum(1, keepdim=True).clamp(min=1)
         return out if self.bias is None else out + self.bias
 

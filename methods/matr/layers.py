@@ -21,21 +21,28 @@ MIN_GROUP_CHANNELS = 8  # vision3d: at least this many channels per GroupNorm gr
 
 @dataclass(frozen=True)
 class LayerStyle:
-    """The layer conventions of one fidelity (module docstring)."""
+    """The layer conventions of one fidelity (module docstring); KPConv also takes its neighbour count
+    rule and whether its kernel points are saved from `official`."""
 
-    slope: float
-    bias: bool
-    official_groups: bool
+    official: bool
     max_groups: int
 
     @classmethod
     def of(cls, config: MatrConfig) -> LayerStyle:
-        official = config.fidelity == "official"
-        return cls(0.2 if official else 0.1, official, official, config.norm_groups)
+        return cls(config.fidelity == "official", config.norm_groups)
+
+    @property
+    def slope(self) -> float:
+        return 0.2 if self.official else 0.1
+
+    @property
+    def bias(self) -> bool:
+        """Whether a convolution or linear layer followed by a norm has a bias."""
+        return self.official
 
     def groups(self, channels: int) -> int:
         """GroupNorm groups for `channels` channels."""
-        if not self.official_groups:
+        if not self.official:
             return math.gcd(channels, self.max_groups)
         groups = self.max_groups
         while groups > 1 and (channels % groups or channels // groups < MIN_GROUP_CHANNELS):
