@@ -350,3 +350,23 @@ def test_efficientnet_lite0_imagenet_weights_load_by_name():
 
     model = MatrModel(MatrConfig(image_encoder="efficientnet-lite0", image_pretrained=True))
     torch.testing.assert_close(model.backbone2d.encoder.stem.conv.weight, source["_conv_stem.weight"], rtol=0, atol=0)
+
+
+# ---------------------------------------------------------------- official training inputs
+
+
+def test_official_training_calibrates_neighbour_limits_and_filters_pairs_by_overlap():
+    from types import SimpleNamespace
+
+    from i2pbench.methods.matr.pointcloud import calibrate_neighbor_limits
+    from i2pbench.methods.matr.train import overlapping_pairs, with_calibrated_limits
+
+    clouds = [RNG.uniform(0, 1, (2000, 3)).astype(np.float32) for _ in range(3)]
+    samples = [SimpleNamespace(points=c, overlap=o) for c, o in zip(clouds, (0.7, 0.3, 0.5))]
+    official = MatrConfig(fidelity="official")
+    limits = with_calibrated_limits(official, samples, [0, 1, 2], seed=0).neighbor_limits
+    assert limits == calibrate_neighbor_limits(clouds, official.num_stages, official.base_voxel, official.kpconv_radius)
+    assert len(limits) == official.num_stages and all(n > 0 for n in limits)
+    assert with_calibrated_limits(MatrConfig(), samples, [0, 1, 2], seed=0) == MatrConfig()  # project: the fixed limit
+    assert overlapping_pairs(samples, [0, 1, 2], official.min_pair_overlap) == [0, 2]
+    assert overlapping_pairs(samples, [0, 1, 2], MatrConfig().min_pair_overlap) == [0, 1, 2]
