@@ -33,6 +33,8 @@ def settings(run: RunData) -> dict[str, str]:
         "Segmentation": segmentation_text(run),
         "Metrics": variant(run),
     }
+    if models := models_text(run):
+        out["Models"] = models
     versions = ", ".join(f"{k} {v}" for k, v in run.config.get("versions", {}).items())
     return out | ({"Versions": versions + "."} if versions else {})
 
@@ -43,6 +45,16 @@ def protocol_text(run: RunData) -> str:
     name = protocol.get("name") or "not recorded"
     table = f" ({protocol['table']})" if protocol.get("table") else ""
     return f"{name}{table}" + (f": {protocol['description']}" if protocol.get("description") else ".")
+
+
+def models_text(run: RunData) -> str:
+    """The rows of learned methods (config with a `preset`) that did not run the paper's preset and
+    official fidelity, with what they ran; "" when every such row ran the paper's."""
+    methods = run.config.get("methods", {})
+    configs = {label: (methods.get(label) or {}).get("config") or {} for label in run.methods}
+    off = [f"{label}: {c['preset']} preset, {c.get('fidelity', 'project')} fidelity" for label, c in configs.items()
+           if "preset" in c and (c["preset"], c.get("fidelity", "project")) != ("paper", "official")]  # fmt: skip
+    return f"not the paper's model setup (preset paper, official fidelity): {'; '.join(off)}." if off else ""
 
 
 def variant(run: RunData) -> str:
