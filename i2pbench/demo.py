@@ -15,12 +15,16 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 STAMP = "demo.json"
 DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr", "hgi2p", "hgi2p-noprune")
+# `--train-from-scratch`: the learned methods train their tiny presets on the demo's train split from a
+# fresh initialisation (the demo's path before shipped weights), instead of starting from `synth-small`.
+FROM_SCRATCH = {"preset": "tiny", "weights": "", "epochs": 20}
+LEARNED = ("matr", "hgi2p")
 
 
 @dataclass(frozen=True)
@@ -36,6 +40,7 @@ class DemoConfig:
     methods: tuple[str, ...] = DEFAULT_METHODS
     max_samples: int | None = None  # per test scene (None = all)
     workers: int = 1
+    train_from_scratch: bool = False  # learned methods from a fresh initialisation, not the shipped weights
 
     def __post_init__(self) -> None:
         if self.scenes < 1 or self.frames < 2:
@@ -50,7 +55,7 @@ class DemoConfig:
         return {
             "raw": {"layout": "7scenes", "scenes": self.scenes, "frames": self.frames, "seed": self.seed},
             "data": {"fragment_frames": self.fragment_frames, "stride": self.stride, "segmenter": segmenter},
-            "run": {"protocol": "demo", "methods": list(self.methods), "max_samples": self.max_samples},
+            "run": {"protocol": "demo", "methods": list(self.methods), "max_samples": self.max_samples, "train_from_scratch": self.train_from_scratch},
         }
 
 
@@ -116,15 +121,18 @@ def run_demo(out: str | Path = "runs/demo", config: DemoConfig | None = None, ec
     def make_data() -> bool:
         # Data finished earlier with other settings, or made from raw data that was just redone: replace
         # it. An interrupted data stage (no stamp yet) on unchanged raw data resumes scene by scene.
-        replace = "data" in stamp or redo_rest
+        replace_data = "data" in stamp or redo_rest
         prepare_config = PrepareConfig(fragment_frames=config.fragment_frames, stride=config.stride, segmenter=segmenter)
-        summary = prepare(CONVERTERS.get("7scenes")(raw), data, prepare_config, overwrite=replace, progress=progress, executor=executor, annotator=annotator_factory(segmenter))
+        summary = prepare(CONVERTERS.get("7scenes")(raw), data, prepare_config, overwrite=replace_data, progress=progress, executor=executor, annotator=annotator_factory(segmenter))
         skipped = sum(summary.skipped_total().values())
         echo(f"      {summary.n_samples} samples written, {skipped} frames skipped" + ("" if segmenter else " (no segments)"))
         return True
 
     def make_run() -> bool:
         protocol = load_protocol("demo").with_options(max_per_scene=config.max_samples)
+        if config.train_from_scratch:
+            methods = {name: {**table, **FROM_SCRATCH} if name in LEARNED else table for name, table in protocol.methods.items()}
+            protocol = replace(protocol, methods=methods)
         # overwrite: a changed method list or data replaces the stale jobs; jobs with unchanged hashes are kept.
         outcome = run_benchmark(protocol, data, run_dir, list(config.methods), executor=executor, overwrite=True, progress=progress)
         echo(f"      {outcome.jobs_run} jobs run, {outcome.jobs_skipped} reused; {len(outcome.results)} scored (method, sample, prior level) rows")

@@ -92,7 +92,7 @@ class EvalConfig:
     ir_px_radius: float = 8.0  # pixel acceptance radius of IR_px
     fmr_threshold: float = 0.1  # FMR = IR >= this
     min_correspondences: int = 4  # fewer (and no pose given) = failed registration
-    pnp_setting: str = "reference"  # `reference` (P3P RANSAC, MATR) or `fast` (USAC MAGSAC + refine)
+    pnp_setting: str = "reference"  # `reference` (P3P RANSAC, MATR), `fast` (USAC MAGSAC + refine) or `scored` (fast, score-ordered PROSAC)
     pnp_refine: bool | None = None  # None = the setting's default (reference: no, fast: yes)
     seed: int = 0  # RANSAC seed (combined with each sample id) and bootstrap seed
     bootstrap_samples: int = 1000
@@ -175,7 +175,7 @@ def pose_of(prediction: Prediction, K: np.ndarray, config: EvalConfig) -> PoseRe
     if n < pose_config.min_correspondences:
         return PoseRecord("estimated", None, "too_few", f"{n} correspondences < {pose_config.min_correspondences}")
     start = time.perf_counter()
-    result = estimate_pose(prediction.pixels, prediction.points, K, seed=seed_for(prediction.sample_id, config.seed), config=pose_config)
+    result = estimate_pose(prediction.pixels, prediction.points, K, seed=seed_for(prediction.sample_id, config.seed), config=pose_config, scores=prediction.scores)
     seconds = time.perf_counter() - start
     if not result.success:
         return PoseRecord("estimated", None, "failed_pose", result.message, result.n_inliers, seconds)

@@ -6,6 +6,8 @@ Settings:
   no extra refinement unless `refine` is set.
 - `fast`: OpenCV USAC with the MAGSAC++ score (cv2.UsacParams), then Levenberg-Marquardt refinement of
   the reprojection error on the inliers.
+- `scored`: `fast` with PROSAC sampling: minimal samples are drawn from the best-scored correspondences
+  first (the method's `scores`, higher = more confident), widening to all of them; without scores it is `fast`.
 Both are seeded (cv2.setRNGSeed, UsacParams.randomGeneratorState), so a rerun gives identical poses.
 Degenerate input (too few, non-finite, collinear) returns a failed `PoseResult`, never raises.
 """
@@ -21,7 +23,7 @@ import numpy as np
 from .config import check_known_keys
 from .geometry import make_pose, project, transform
 
-SETTINGS = ("reference", "fast")
+SETTINGS = ("reference", "fast", "scored")
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,7 @@ class PoseConfig:
     @classmethod
     def preset(cls, setting: str, **overrides: Any) -> "PoseConfig":
         """The named setting (`reference` or `fast`) with optional field overrides (unknown key -> error)."""
-        base = {"reference": cls(), "fast": cls(setting="fast", iterations=10000, refine=True)}
+        base = {"reference": cls(), "fast": cls(setting="fast", iterations=10000, refine=True), "scored": cls(setting="scored", iterations=10000, refine=True)}
         if setting not in base:
             raise ValueError(f"pose setting must be one of {SETTINGS}, got {setting!r}")
         check_known_keys(cls, overrides, f"pose setting '{setting}' overrides")
@@ -97,14 +99,14 @@ def _inlier_mask(T: np.ndarray, pixels: np.ndarray, points: np.ndarray, K: np.nd
     return (z > 0) & (err < threshold)
 
 
-def _usac_params(config: PoseConfig, seed: int) -> cv2.UsacParams:
+def _usac_params(config: PoseConfig, seed: int, prosac: bool = False) -> cv2.UsacParams:
     params = cv2.UsacParams()
     params.maxIterations = config.iterations
     params.threshold = config.reprojection_px
     params.confidence = config.confidence
     params.score = cv2.SCORE_METHOD_MAGSAC
     params.loMethod = cv2.LOCAL_OPTIM_SIGMA
-    params.sampler = cv2.SAMPLING_UNIFORM
+    params.sampler = cv2.SAMPLING_PROSAC if prosac else cv2.SAMPLING_UNIFORM
     params.isParallel = False
     params.randomGeneratorState = seed & 0x7FFFFFFF
     return params
@@ -117,11 +119,13 @@ def estimate_pose(
     setting: str = "reference",
     seed: int = 0,
     config: PoseConfig | None = None,
+    scores: np.ndarray | None = None,
 ) -> PoseResult:
     """T_cam_from_cloud from 2D-3D correspondences (pixels Nx2 (u, v), cloud points Nx3) by PnP-RANSAC.
 
-    `config` overrides the named `setting`. The same seed gives the same pose. Never raises on bad
-    correspondences: the failure and its reason are in the result.
+    `config` overrides the named `setting`; `scores` (N, higher = better) order the `scored` setting's
+    sampling. The same seed gives the same pose. Never raises on bad correspondences: the failure and
+    its reason are in the result.
     """
     config = config or PoseConfig.preset(setting)
     # writable contiguous copies: OpenCV rejects read-only arrays such as zero-copy Arrow views
@@ -130,6 +134,9 @@ def estimate_pose(
     reason = degeneracy(pixels, points, K, config.min_correspondences)
     if reason:
         return _failure(n, reason)
+    prosac = config.setting == "scored" and scores is not None and len(scores) == n
+    order = np.argsort(-np.asarray(scores, np.float64), kind="stable") if prosac else np.arange(n)
+    pixels, points = pixels[order], points[order]
     cv2.setRNGSeed(int(seed) & 0x7FFFFFFF)
     try:
         if config.setting == "reference":
@@ -141,7 +148,7 @@ def estimate_pose(
                 flags=cv2.SOLVEPNP_P3P,
             )
         else:
-            ok, _, rvec, tvec, idx = cv2.solvePnPRansac(points, pixels, K, None, params=_usac_params(config, int(seed)))
+            ok, _, rvec, tvec, idx = cv2.solvePnPRansac(points, pixels, K, None, params=_usac_params(config, int(seed), prosac))
         if not ok or idx is None or len(idx) < 4:
             return _failure(n, "RANSAC found no pose")
         inliers = np.zeros(n, bool)
@@ -153,5 +160,6 @@ def estimate_pose(
     T = make_pose(cv2.Rodrigues(rvec)[0], tvec)
     if not np.isfinite(T).all():
         return _failure(n, "non-finite pose")
-    inliers = _inlier_mask(T, pixels, points, K, config.reprojection_px)
+    inliers = np.zeros(n, bool)
+    inliers[order] = _inlier_mask(T, pixels, points, K, config.reprojection_px)
     return PoseResult(T=T, success=True, n_inliers=int(inliers.sum()), inliers=inliers, message="ok")

@@ -26,7 +26,7 @@ def scene(n: int = 1000, outlier_share: float = 0.4, noise_px: float = 1.0, seed
     return pixels, points, T, outliers
 
 
-@pytest.mark.parametrize("setting", ["reference", "fast"])
+@pytest.mark.parametrize("setting", ["reference", "fast", "scored"])
 def test_recovers_a_known_pose_through_noise_and_outliers(setting):
     pixels, points, T, outliers = scene()
     result = estimate_pose(pixels, points, K, setting=setting, seed=3)
@@ -39,7 +39,7 @@ def test_recovers_a_known_pose_through_noise_and_outliers(setting):
     assert result.n_inliers == int(result.inliers.sum())
 
 
-@pytest.mark.parametrize("setting", ["reference", "fast"])
+@pytest.mark.parametrize("setting", ["reference", "fast", "scored"])
 def test_same_seed_gives_identical_poses(setting):
     pixels, points, _, _ = scene(outlier_share=0.7, seed=1)
     first = estimate_pose(pixels, points, K, setting=setting, seed=11)
@@ -97,7 +97,7 @@ def test_degenerate_input_fails_without_raising(case, reason):
     assert reason in result.message
 
 
-@pytest.mark.parametrize("setting", ["reference", "fast"])
+@pytest.mark.parametrize("setting", ["reference", "fast", "scored"])
 def test_pure_outliers_leave_only_chance_inliers(setting):
     # like MATR, a RANSAC pose with a handful of chance inliers is returned; its inlier count shows it
     rng = np.random.default_rng(4)
@@ -116,3 +116,19 @@ def test_config_keys_are_strict():
         PoseConfig(min_correspondences=3)
     assert PoseConfig.preset("fast").refine and not PoseConfig.preset("reference").refine
     assert PoseConfig.preset("reference").iterations == 50000 and PoseConfig().reprojection_px == 8.0
+
+
+def test_scored_setting_samples_the_best_scored_first():
+    """With 97 % outliers and 40 USAC iterations, uniform sampling misses the pose; PROSAC on scores
+    that rank the true matches first finds it, and its inlier mask is in the input's order."""
+    pixels, points, T, outliers = scene(n=2000, outlier_share=0.97, seed=5)
+    scores = np.where(outliers, 0.5, 0.9) + np.random.default_rng(0).uniform(0, 0.05, len(pixels))
+    few = {"iterations": 40}
+    uniform = estimate_pose(pixels, points, K, seed=0, config=PoseConfig.preset("fast", **few), scores=scores)
+    scored = estimate_pose(pixels, points, K, seed=0, config=PoseConfig.preset("scored", **few), scores=scores)
+    assert not uniform.success or translation_error(T, uniform.T) > 0.1
+    assert scored.success and translation_error(T, scored.T) < 0.02
+    assert scored.inliers[~outliers].mean() > 0.95 and scored.inliers[outliers].mean() < 0.05
+    # without scores the setting samples uniformly, as `fast`
+    plain = estimate_pose(pixels, points, K, seed=0, config=PoseConfig.preset("scored", **few))
+    assert plain.success == uniform.success and (not plain.success or np.array_equal(plain.T, uniform.T))

@@ -142,18 +142,27 @@ class TumOptions:
     camera: `auto` (from `freiburgN` in the folder name, which must then hold one), `fr1`, `fr2`, `fr3`
       or `default` (525/525/319.5/239.5, no distortion).
     max_pose_gap: a frame is skipped as missing_pose unless ground-truth poses lie on both sides of its
-      timestamp within this many seconds (the pose is interpolated between them)."""
+      timestamp within this many seconds (the pose is interpolated between them).
+    train_frames: 0 = every sequence whole in `split`; N > 0 = one real sequence that trains and tests:
+      its first N colour frames become the sequence `train` (train split), the rest the sequence `test`
+      (test split), so no fragment mixes frames of both."""
 
     undistort: bool = True
     split: str = "test"
     camera: str = "auto"
     max_pose_gap: float = MAX_DT
+    train_frames: int = 0
 
     def __post_init__(self):
         check_choice("tum option split", self.split, SPLITS)
         check_choice("tum option camera", self.camera, CAMERAS)
         if not self.max_pose_gap > 0:
             raise ConfigError(f"tum option max_pose_gap must be positive, got {self.max_pose_gap}")
+        if self.train_frames < 0:
+            raise ConfigError(f"tum option train_frames must be >= 0, got {self.train_frames}")
+
+
+FRAME_RANGE_SPLITS = ("train", "test")  # sequence names (= their splits) under the train_frames option
 
 
 class TUM(Converter):
@@ -185,10 +194,10 @@ class TUM(Converter):
 
     def scene_sequences(self, scene: str) -> list[str]:
         self.camera(scene)  # an unknown camera stops the run here, before anything is written
-        return [scene]
+        return list(FRAME_RANGE_SPLITS) if self.options.train_frames else [scene]
 
     def split_of(self, scene: str, sequence: str) -> str:
-        return self.options.split
+        return sequence if self.options.train_frames else self.options.split
 
     def camera(self, scene: str) -> tuple[np.ndarray, np.ndarray | None]:
         """K and distortion coefficients (None = none) of a sequence: the `camera` option, or `freiburgN`
@@ -229,6 +238,9 @@ class TUM(Converter):
                 info["pose"] = poses[i].tolist()
                 info["pose_timestamps"] = brackets[i].tolist()
             refs.append(FrameRef(scene, sequence, i, files, info))
+        if self.options.train_frames:  # the sequence's frame range (module option train_frames)
+            first = sequence == FRAME_RANGE_SPLITS[0]
+            refs = [ref for ref in refs if (ref.frame < self.options.train_frames) == first]
         return refs
 
     @staticmethod

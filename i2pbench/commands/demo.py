@@ -24,6 +24,7 @@ def main(
     max_samples: Optional[int] = typer.Option(None, "--max-samples", help="Cap on samples per test scene."),
     workers: int = typer.Option(D.workers, "--workers", help="Worker processes for prepare and run."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+    train_from_scratch: bool = typer.Option(False, "--train-from-scratch", help="Train matr/hgi2p's tiny presets from scratch instead of starting from the shipped weights."),
 ) -> None:
     """Run the whole suite on synthetic 7-Scenes-layout data and print where the tables and figures are.
     A rerun reuses every finished stage."""
@@ -34,6 +35,7 @@ def main(
         scenes=scenes, frames=frames, seed=seed, fragment_frames=fragment_frames, stride=stride,
         segmenter=None if segmenter.lower() == "none" else segmenter,
         methods=tuple(m.strip() for m in methods.split(",") if m.strip()), max_samples=max_samples, workers=workers,
+        train_from_scratch=train_from_scratch,
     ), "demo options")  # fmt: skip
     result = run_demo(out, config, echo=typer.echo, progress=progress)
     total = sum(result.seconds.values())

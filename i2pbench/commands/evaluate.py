@@ -21,7 +21,7 @@ EVALUATION_OPTIONS = {
     "ir_radius": typer.Option(None, "--ir-radius", help="IR: 3D acceptance radius in metres (default 0.05)."),
     "ir_px_radius": typer.Option(None, "--ir-px-radius", help="IR_px: reprojection acceptance radius in pixels (default 8)."),
     "fmr_threshold": typer.Option(None, "--fmr-threshold", help="FMR: a sample counts when IR >= this (default 0.1)."),
-    "pnp": typer.Option(None, "--pnp", help="Pose from correspondences: 'reference' (P3P RANSAC, 50000 it, 8 px; default) or 'fast' (USAC MAGSAC + refinement)."),
+    "pnp": typer.Option(None, "--pnp", help="Pose from correspondences: 'reference' (P3P RANSAC, 50000 it, 8 px; default), 'fast' (USAC MAGSAC + refinement) or 'scored' (fast, best-scored sampled first)."),
     "pnp_refine": typer.Option(None, "--pnp-refine/--no-pnp-refine", help="Force LM refinement on the inliers on or off (default: the setting's)."),
     "seed": typer.Option(None, "--seed", help="Seed of RANSAC (combined with each sample id) and of the bootstrap (default 0)."),
     "bootstrap": typer.Option(None, "--bootstrap", help="Bootstrap resamples for the RR/IR intervals (0 = none; default 1000)."),

@@ -29,6 +29,7 @@ from .config import MatrConfig, training_key
 from .inference import correspondences
 from .model import MatrModel
 from .train import MATR_RECIPE, train
+from .weights import load_weights
 
 
 class Matr(Method):
@@ -48,7 +49,12 @@ class Matr(Method):
         return {"torch": torch.__version__}
 
     def fit(self, train_samples, config: FitConfig, workdir: Path) -> None:
-        init = None if config.init_from is None else load_file(str(Path(config.init_from) / MODEL_FILE))
+        """Train into `workdir` (module docstring): from the fine-tuning cell's model (`init_from`), else
+        from `MatrConfig.weights`, else from a fresh initialisation."""
+        if config.init_from is not None:
+            init = load_file(str(Path(config.init_from) / MODEL_FILE))
+        else:
+            init = load_weights(self.config.weights, self.config) if self.config.weights else None
         self.model = train(self.config, train_samples, Path(workdir), config.seed, config.device, self.recipe, init)
         self.model.eval()
 

@@ -132,6 +132,15 @@ def build_training(
     return model, optimizer, scheduler
 
 
+def load_start_state(model: MatrModel, state: dict[str, torch.Tensor]) -> None:
+    """Load the weights a training starts from: all of the model's, or (a method built on MATR starting
+    from MATR's weights) all of MATR's part, its own modules keeping their initialisation."""
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    own = set(model.state_dict()) - set(MatrModel(model.config).state_dict()) if type(model) is not MatrModel else set()
+    if unexpected or set(missing) - own:
+        raise checkpoint.WorkdirMismatch(f"start weights do not fit the {type(model).__name__}: missing {sorted(set(missing) - own)[:5]}, unexpected {sorted(unexpected)[:5]}")
+
+
 def train(
     config: MatrConfig,
     samples: Sequence[Sample],
@@ -159,7 +168,7 @@ def train(
     start = 0
     state = checkpoint.latest_checkpoint(workdir, key)
     if state is None and init_state is not None:
-        model.load_state_dict(init_state)
+        load_start_state(model, init_state)
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])

@@ -1,0 +1,70 @@
+"""Weights shipped with the suite (`methods/matr/weights/<name>/`) and weights given by path.
+
+A weights folder holds what a training leaves (`checkpoint`): `model.safetensors`, `config.json` (the
+resolved config and its training key) and `train_log.jsonl`, plus `RECIPE.md`: the command, the data and
+its seed that made them. `MatrConfig.weights` names one: a shipped name (`synth-small`) or a path to
+such a folder. Training then starts from those weights instead of a fresh initialisation (a method
+built on MATR, such as `hgi2p`, takes MATR's part of them); `epochs = 0` uses them as they are.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file
+
+from i2pbench.errors import ConfigError
+
+from .checkpoint import CONFIG_FILE, MODEL_FILE
+from .config import MatrConfig
+
+SHIPPED_DIR = Path(__file__).parent / "weights"
+
+# The fields that decide what the network computes from its input (layer sizes, the input it is fed,
+# the point pyramid): weights trained with other values would load into the wrong function, or not at all.
+MODEL_FIELDS = (
+    "image_width", "image_height", "coarse_grid", "patch_levels", "image_encoder", "image_base_channels", "input_color",
+    "cloud_frame", "fine_dim", "max_points", "num_stages", "base_voxel", "kpconv_radius", "kpconv_sigma", "kernel_size",
+    "point_init_dim", "neighbor_limit", "points_per_node", "norm_groups", "transformer_dim", "transformer_heads",
+    "transformer_blocks", "fourier_frequencies",
+)  # fmt: skip
+
+
+def shipped_weights() -> list[str]:
+    """Names of the weights shipped in the package."""
+    return sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / MODEL_FILE).is_file()) if SHIPPED_DIR.is_dir() else []
+
+
+def weights_folder(name: str) -> Path:
+    """The folder of shipped weights `name`, or `name` read as a path to a weights folder (ConfigError
+    listing the shipped names when neither exists)."""
+    shipped = SHIPPED_DIR / name
+    if "/" not in name and (shipped / MODEL_FILE).is_file():
+        return shipped
+    folder = Path(name).expanduser()
+    if (folder / MODEL_FILE).is_file() and (folder / CONFIG_FILE).is_file():
+        return folder
+    raise ConfigError(f"matr weights {name!r}: neither shipped weights ({', '.join(shipped_weights()) or 'none'}) nor a folder holding {MODEL_FILE} and {CONFIG_FILE}")
+
+
+def recorded_config(folder: Path) -> dict[str, Any]:
+    """The config mapping a weights folder was trained with."""
+    return json.loads((folder / CONFIG_FILE).read_text())["config"]
+
+
+def load_weights(name: str, config: MatrConfig) -> dict[str, torch.Tensor]:
+    """The state dict of weights `name`, after checking that they were trained for the network `config`
+    describes (ConfigError naming every differing field otherwise)."""
+    folder = weights_folder(name)
+    recorded = recorded_config(folder)
+    differing = [
+        f"{field} = {recorded.get(field)!r} there, {value!r} here"
+        for field in MODEL_FIELDS
+        if (value := list(v) if isinstance(v := getattr(config, field), tuple) else v) != recorded.get(field)
+    ]
+    if differing:
+        raise ConfigError(f"matr weights {name!r} ({folder}) were trained for another network: " + "; ".join(differing) + f" (set preset = {recorded.get('preset')!r})")
+    return load_file(str(folder / MODEL_FILE))

@@ -1,0 +1,99 @@
+"""Weights shipped with `matr` and weights given by path: found by name, checked against the network they are
+loaded into, used as they are (`epochs = 0`) or as a training's start, and (for a method built on MATR)
+loaded into MATR's part only."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from i2pbench.config import from_mapping
+from i2pbench.errors import ConfigError
+from i2pbench.method import FitConfig
+from i2pbench.methods.matr import Matr, MatrConfig
+from i2pbench.methods.matr.checkpoint import WorkdirMismatch
+from i2pbench.methods.matr.config import training_key
+from i2pbench.methods.matr.model import MatrModel
+from i2pbench.methods.matr.pretrain import HELD_OUT_SEED
+from i2pbench.methods.matr.train import load_start_state
+from i2pbench.methods.matr.weights import load_weights, shipped_weights, weights_folder
+
+REFERENCE = Path(__file__).parent / "data" / "matr_tiny"  # a weights folder too (no RECIPE: a test fixture)
+FIT = FitConfig(protocol="test", cell="weights", seed=0)
+
+
+def recorded(folder: Path) -> dict:
+    return json.loads((folder / "config.json").read_text())
+
+
+@pytest.mark.parametrize("name", shipped_weights())
+def test_shipped_weights_match_their_recorded_training(name):
+    folder = weights_folder(name)
+    stored = recorded(folder)
+    config = from_mapping(MatrConfig, stored["config"], name)
+    assert training_key(config) == stored["training_key"]
+    model = MatrModel(config)
+    model.load_state_dict(load_weights(name, config))  # strict: every tensor of the network, nothing else
+    recipe = json.loads((folder / "recipe.json").read_text())
+    assert recipe["name"] == name and recipe["epochs"] == config.epochs
+    assert recipe["corpus"]["seed"] not in (0, HELD_OUT_SEED)  # neither the demo's rooms nor the held-out ones
+    assert f"--seed {recipe['corpus']['seed']}" in (folder / "RECIPE.md").read_text()
+
+
+def test_there_are_shipped_weights():
+    assert "synth-small" in shipped_weights()
+
+
+def test_unknown_weights_name_lists_the_shipped_ones():
+    with pytest.raises(ConfigError, match="synth-small"):
+        weights_folder("no-such-weights")
+
+
+def test_weights_for_another_network_are_refused_naming_the_fields():
+    config = from_mapping(MatrConfig, {**recorded(REFERENCE)["config"], "fine_dim": 16}, "test")
+    with pytest.raises(ConfigError, match=r"fine_dim = 32 there, 16 here"):
+        load_weights(str(REFERENCE), config)
+
+
+def test_weights_are_part_of_the_training_key_only_when_set():
+    assert training_key(MatrConfig()) == training_key(MatrConfig(weights=""))
+    assert training_key(MatrConfig()) != training_key(MatrConfig(weights="synth-small"))
+
+
+def test_epochs_zero_needs_weights():
+    with pytest.raises(ValueError, match="epochs must be at least 1"):
+        MatrConfig(epochs=0)
+
+
+def test_epochs_zero_uses_the_weights_as_they_are(tmp_path, one_torch_thread):
+    from i2pbench.methods.matr.reference import make_reference_data
+    from i2pbench.reader import SampleReader
+
+    samples = list(SampleReader(make_reference_data(tmp_path / "d"), splits=["train"]))[:4]
+    config = from_mapping(MatrConfig, {**recorded(REFERENCE)["config"], "weights": str(REFERENCE), "epochs": 0}, "test")
+    method = Matr(config)
+    method.fit(samples, FIT, tmp_path / "w")
+    expected = load_weights(str(REFERENCE), config)
+    assert all(torch.equal(value, expected[key]) for key, value in method.model.state_dict().items())
+
+
+def test_a_derived_model_takes_matr_part_and_keeps_its_own_initialisation():
+    class Derived(MatrModel):
+        def __init__(self, config):
+            super().__init__(config)
+            self.extra = torch.nn.Linear(3, 3)
+
+    config = MatrConfig()
+    base = MatrModel(config).state_dict()
+    model = Derived(config)
+    before = model.extra.weight.detach().clone()
+    load_start_state(model, base)
+    assert torch.equal(model.backbone2d.encoder.stem[0].weight, base["backbone2d.encoder.stem.0.weight"])
+    assert torch.equal(model.extra.weight, before)
+    with pytest.raises(WorkdirMismatch, match="unexpected"):
+        load_start_state(MatrModel(config), {**base, "stray.weight": torch.zeros(1)})
+    with pytest.raises(WorkdirMismatch, match="missing"):
+        load_start_state(model, {k: v for k, v in base.items() if not k.startswith("transformer.")})
