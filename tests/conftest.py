@@ -1,5 +1,5 @@
 """Shared fixtures: the real-data folder (tests skip when it is absent), small generated datasets (a raw
-7-Scenes folder among them) and one torch thread for the learned methods' tests."""
+7-Scenes folder and matr's reference data among them) and one torch thread for the learned methods' tests."""
 
 from __future__ import annotations
 
@@ -27,6 +27,16 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def matr_reference_data(tmp_path_factory) -> Path:
+    """matr's reference data (`make_reference_data`): one synthetic room, 4 sequences of 24 frames at
+    160x120 (seq-02 and seq-04 train, seq-01 and seq-03 test), 6-frame fragments, every 2nd frame an
+    image: 24 + 24 samples. Made once for every test module that uses it."""
+    from i2pbench.methods.matr.reference import make_reference_data
+
+    return make_reference_data(tmp_path_factory.mktemp("matr_data"))
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,7 @@ from i2pbench.methods.matr import train as train_module
 from i2pbench.methods.matr.checkpoint import WorkdirMismatch, read_log
 from i2pbench.methods.matr.data import TrainingPairs, collate, prepare_training_pair
 from i2pbench.methods.matr.model import MatrModel
-from i2pbench.methods.matr.reference import REFERENCE_FIT, make_reference_data
+from i2pbench.methods.matr.reference import REFERENCE_FIT
 from i2pbench.methods.matr.train import build_training, fragment_of, split_by_fragment, training_seed
 from i2pbench.metrics import inlier_ratio_3d, registration_rmse
 from i2pbench.pose import estimate_pose
@@ -46,10 +46,9 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="session")
-def data(tmp_path_factory):
-    """The reference data: one synthetic room, 4 sequences of 24 frames at 160x120 (seq-02 and seq-04
-    train, seq-01 and seq-03 test), 6-frame fragments, every 2nd frame an image: 24 + 24 samples."""
-    return make_reference_data(tmp_path_factory.mktemp("matr_data"))
+def data(matr_reference_data):
+    """The reference data (conftest: one room, 24 train and 24 test samples at 160x120)."""
+    return matr_reference_data
 
 
 @pytest.fixture(scope="session")

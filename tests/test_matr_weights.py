@@ -19,10 +19,16 @@ from i2pbench.methods.matr.config import training_key
 from i2pbench.methods.matr.model import MatrModel
 from i2pbench.methods.matr.pretrain import HELD_OUT_SEED
 from i2pbench.methods.matr.train import load_start_state
+from i2pbench.methods.identity_prior import IdentityPrior
 from i2pbench.methods.matr.weights import load_weights, shipped_weights, weights_folder
 
 REFERENCE = Path(__file__).parent / "data" / "matr_tiny"  # a weights folder too (no RECIPE: a test fixture)
 FIT = FitConfig(protocol="test", cell="weights", seed=0)
+RR_HELD_OUT = 0.2  # measured: see docs/methods/matr.md, "Shipped weights" (held-out rooms)
+
+
+def mean(rows: list[dict], key: str) -> float:
+    return sum(r[key] for r in rows) / len(rows)
 
 
 def recorded(folder: Path) -> dict:
@@ -68,11 +74,10 @@ def test_epochs_zero_needs_weights():
         MatrConfig(epochs=0)
 
 
-def test_epochs_zero_uses_the_weights_as_they_are(tmp_path, one_torch_thread):
-    from i2pbench.methods.matr.reference import make_reference_data
+def test_epochs_zero_uses_the_weights_as_they_are(tmp_path, matr_reference_data, one_torch_thread):
     from i2pbench.reader import SampleReader
 
-    samples = list(SampleReader(make_reference_data(tmp_path / "d"), splits=["train"]))[:4]
+    samples = list(SampleReader(matr_reference_data, splits=["train"]))[:4]
     config = from_mapping(MatrConfig, {**recorded(REFERENCE)["config"], "weights": str(REFERENCE), "epochs": 0}, "test")
     method = Matr(config)
     method.fit(samples, FIT, tmp_path / "w")
@@ -97,3 +102,36 @@ def test_a_derived_model_takes_matr_part_and_keeps_its_own_initialisation():
         load_start_state(MatrModel(config), {**base, "stray.weight": torch.zeros(1)})
     with pytest.raises(WorkdirMismatch, match="missing"):
         load_start_state(model, {k: v for k, v in base.items() if not k.startswith("transformer.")})
+
+
+@pytest.mark.e2e
+def test_shipped_weights_register_rooms_never_seen_in_pre_training(tmp_path, one_torch_thread):
+    """synth-small as shipped (no fine-tuning) on a procedural room of the held-out seed, at the demo's
+    prior (5 deg / 10 cm): far more pairs register at RMSE < 5 cm than the prior itself, and its matches
+    beat the untrained network's IR."""
+    from i2pbench.convert import CONVERTERS, PrepareConfig
+    from i2pbench.convert.pipeline import prepare
+    from i2pbench.evaluate import EvalConfig, score_sample
+    from i2pbench.jobs import prior_for
+    from i2pbench.protocol import PriorNoise
+    from i2pbench.reader import SampleReader
+    from i2pbench.synth import synthesize
+
+    synthesize(tmp_path / "raw", "7scenes", scenes=1, frames=24, seed=HELD_OUT_SEED)
+    prepare(CONVERTERS.get("7scenes")(tmp_path / "raw"), tmp_path / "data", PrepareConfig(fragment_frames=12, stride=2), progress=False)
+    samples = list(SampleReader(tmp_path / "data"))
+    stored = recorded(weights_folder("synth-small"))["config"]
+    shipped = Matr(from_mapping(MatrConfig, {**stored, "weights": "synth-small", "epochs": 0}, "test"))
+    shipped.fit(samples[:2], FIT, tmp_path / "w")
+    untrained = Matr(from_mapping(MatrConfig, stored, "test"))
+    untrained.model = MatrModel(untrained.config).eval()
+    evaluation = EvalConfig.from_dict({"rr_threshold": 0.05, "pnp_setting": "scored"})
+    priors = [prior_for(s, PriorNoise(5.0, 0.1), 0) for s in samples]
+
+    def scored(method) -> list[dict]:
+        return [score_sample(s, method.predict(s, prior), evaluation) for s, prior in zip(samples, priors)]
+
+    trained, fresh, floor = scored(shipped), scored(untrained), scored(IdentityPrior())
+    assert mean(floor, "RR") == 0.0
+    assert mean(trained, "RR") >= RR_HELD_OUT
+    assert mean(trained, "IR") > 3 * mean(fresh, "IR")
