@@ -34,6 +34,7 @@ from .inference import Correspondences, correspondences
 from .model import MatrModel
 from .official import project_state, read_official_checkpoint
 from .pointcloud import calibrate_neighbor_limits
+from .weights import is_checkpoint_file
 
 VALIDATION_RADIUS_M = 0.05  # the IR radius of MATR's evaluation
 CALIBRATION_STREAM = 7351  # random stream of the calibration subsample (seeded with the training seed)
@@ -172,6 +173,15 @@ def build_training(
     return model, optimizer, scheduler
 
 
+def load_start_state(model: MatrModel, state: dict[str, torch.Tensor]) -> None:
+    """Load the weights a training starts from: all of the model's, or (a method built on MATR starting
+    from MATR's weights) all of MATR's part, its own modules keeping their initialisation."""
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    own = set(model.state_dict()) - set(MatrModel(model.config).state_dict()) if type(model) is not MatrModel else set()
+    if unexpected or set(missing) - own:
+        raise checkpoint.WorkdirMismatch(f"start weights do not fit the {type(model).__name__}: missing {sorted(set(missing) - own)[:5]}, unexpected {sorted(unexpected)[:5]}")
+
+
 def train(
     config: MatrConfig,
     samples: Sequence[Sample],
@@ -195,7 +205,7 @@ def train(
     if not train_idx:
         raise ValueError(f"matr: no training samples (min_pair_overlap {config.min_pair_overlap})")
     config = with_calibrated_limits(config, samples, train_idx, seed)
-    if config.weights:
+    if is_checkpoint_file(config.weights):
         return import_official(config, workdir, device, recipe)
     val_samples = [samples[k] for k in val_idx[:: max(1, math.ceil(len(val_idx) / config.val_max_samples))]][: config.val_max_samples]
 
@@ -203,7 +213,7 @@ def train(
     start = 0
     state = checkpoint.latest_checkpoint(workdir, key)
     if state is None and init_state is not None:
-        model.load_state_dict(init_state)
+        load_start_state(model, init_state)
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
