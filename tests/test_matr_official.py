@@ -233,13 +233,14 @@ if __name__ == "__main__":  # regenerate the pin of the tiny model's predictions
 # ---------------------------------------------------------------- the paper protocols run the paper's model
 
 PAPER_PROTOCOLS = ["7scenes-cross-scene", "ablation-office", "cross-dataset", "kitti-finetune", "rgbdv2-standard"]
+CPU_PROTOCOLS = {"demo", "tum-fr1rpy"}  # sized for 2 CPU cores: the small preset from the shipped weights
 
 
 def test_every_paper_protocol_resolves_matr_and_hgi2p_to_the_paper_preset():
     from i2pbench.protocol import load_protocol, shipped_protocols
     from i2pbench.runplan import resolve_methods
 
-    assert sorted(set(shipped_protocols()) - {"demo"}) == PAPER_PROTOCOLS
+    assert sorted(set(shipped_protocols()) - CPU_PROTOCOLS) == PAPER_PROTOCOLS
     for name in PAPER_PROTOCOLS:
         specs = resolve_methods(["matr", "hgi2p"], load_protocol(name), {})
         assert [(s.config["preset"], s.config["fidelity"], s.config["input_color"], s.config["cloud_frame"]) for s in specs] == [("paper", "official", False, "stored")] * 2, name

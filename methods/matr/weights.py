@@ -20,7 +20,7 @@ from safetensors.torch import load_file
 from i2pbench.errors import ConfigError
 
 from .checkpoint import CONFIG_FILE, MODEL_FILE
-from .config import MatrConfig
+from .config import KEY_NEUTRAL, MatrConfig
 
 SHIPPED_DIR = Path(__file__).parent / "weights"
 
@@ -67,11 +67,11 @@ def load_weights(name: str, config: MatrConfig) -> dict[str, torch.Tensor]:
     describes (ConfigError naming every differing field otherwise)."""
     folder = weights_folder(name)
     recorded = recorded_config(folder)
-    differing = [
-        f"{field} = {recorded.get(field)!r} there, {value!r} here"
-        for field in MODEL_FIELDS
-        if (value := list(v) if isinstance(v := getattr(config, field), tuple) else v) != recorded.get(field)
-    ]
+    differing = []
+    for field in MODEL_FIELDS:
+        value, there = getattr(config, field), recorded.get(field, KEY_NEUTRAL.get(field))  # fields added later: their neutral value
+        if (list(value) if isinstance(value, tuple) else value) != there:
+            differing.append(f"{field} = {there!r} there, {value!r} here")
     if differing:
         raise ConfigError(f"matr weights {name!r} ({folder}) were trained for another network: " + "; ".join(differing) + f" (set preset = {recorded.get('preset')!r})")
     return load_file(str(folder / MODEL_FILE))
