@@ -135,3 +135,13 @@ def test_shipped_weights_register_rooms_never_seen_in_pre_training(tmp_path, one
     assert mean(floor, "RR") == 0.0
     assert mean(trained, "RR") >= RR_HELD_OUT
     assert mean(trained, "IR") > 3 * mean(fresh, "IR")
+
+
+def test_start_weights_are_granted_to_the_sandbox_and_fingerprinted():
+    from i2pbench.manifest import sha256_file
+
+    config = from_mapping(MatrConfig, {**recorded(REFERENCE)["config"], "weights": str(REFERENCE), "epochs": 0}, "test")
+    method = Matr(config)
+    assert method.sandbox_reads() == (REFERENCE,)
+    assert method.fingerprint()["weights_sha256"] == sha256_file(REFERENCE / "model.safetensors")
+    assert Matr(MatrConfig()).sandbox_reads() == () and "weights_sha256" not in Matr(MatrConfig()).fingerprint()

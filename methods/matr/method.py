@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file
 
+from i2pbench.manifest import sha256_file
 from i2pbench.method import FitConfig, Method, Prediction, SampleView
 
 from .checkpoint import MODEL_FILE, load_model_state
@@ -29,7 +30,7 @@ from .config import MatrConfig, training_key
 from .inference import correspondences
 from .model import MatrModel
 from .train import MATR_RECIPE, train
-from .weights import is_checkpoint_file, load_weights
+from .weights import is_checkpoint_file, load_weights, weights_file
 
 
 class Matr(Method):
@@ -46,7 +47,18 @@ class Matr(Method):
         self.model: MatrModel | None = None
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"torch": torch.__version__}
+        """The torch version, and the hash of the start weights' file when `weights` is set."""
+        weights = self.config.weights
+        return {"torch": torch.__version__} | ({"weights_sha256": sha256_file(weights_file(weights))} if weights else {})
+
+    def sandbox_reads(self) -> tuple[Path, ...]:
+        """The start weights (`MatrConfig.weights`: a checkpoint file, or a weights folder), which `fit` reads
+        inside the sandbox."""
+        weights = self.config.weights
+        if not weights:
+            return ()
+        path = weights_file(weights)
+        return (path if is_checkpoint_file(weights) else path.parent,)
 
     def fit(self, train_samples, config: FitConfig, workdir: Path) -> None:
         """Train into `workdir` (module docstring): from the fine-tuning cell's model (`init_from`), else

@@ -57,6 +57,12 @@ def weights_folder(name: str) -> Path:
     raise ConfigError(f"matr weights {name!r}: neither shipped weights ({', '.join(shipped_weights()) or 'none'}) nor a folder holding {MODEL_FILE} and {CONFIG_FILE}")
 
 
+def weights_file(name: str) -> Path:
+    """The file `MatrConfig.weights` loads: an official checkpoint file itself, else the weights folder's
+    model.safetensors."""
+    return Path(name).expanduser() if is_checkpoint_file(name) else weights_folder(name) / MODEL_FILE
+
+
 def recorded_config(folder: Path) -> dict[str, Any]:
     """The config mapping a weights folder was trained with."""
     return json.loads((folder / CONFIG_FILE).read_text())["config"]
