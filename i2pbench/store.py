@@ -293,8 +293,9 @@ class DatasetWriter:
     """Writes one dataset under DATA/<dataset>/, scene by scene, keeping manifest.json up to date.
 
     Every scene entry of the manifest records the parameters it was prepared with; the top-level
-    `parameters` are the latest run's, and `mixed_parameters` lists the scenes prepared with others (kept
-    when `--overwrite --scenes` redid only some scenes with new parameters)."""
+    `parameters` are the latest run's, and `mixed_parameters` lists the scenes with samples prepared with
+    others (kept when `--overwrite --scenes` redid only some scenes with new parameters); a scene that gave
+    no sample is never mixed: any later run replaces it."""
 
     def __init__(
         self,
@@ -370,7 +371,7 @@ class DatasetWriter:
         }
         self.manifest["format_version"] = min(e.get("format_version", 1) for e in scenes.values())
         self.manifest["parameters"] = self.parameters
-        mixed = sorted(name for name, e in scenes.items() if e.get("parameters_key") != self.key)
+        mixed = sorted(name for name, e in scenes.items() if e.get("n_samples") and e.get("parameters_key") != self.key)
         self.manifest.pop("mixed_parameters", None)
         if mixed:
             self.manifest["mixed_parameters"] = mixed

@@ -206,14 +206,20 @@ def test_kitti_fused_overlap_matches_what_the_camera_sees(kitti_synth, tmp_path)
         assert splat < truth.mean() - 0.1, (s.frame, splat, truth.mean())
 
 
-def test_kitti_without_its_camera_folder_exits_non_zero_with_a_hint(kitti_synth, tmp_path):
+def test_kitti_without_its_camera_folder_exits_non_zero_with_a_hint_and_the_fixed_rerun_needs_no_overwrite(kitti_synth, tmp_path):
+    """The failed run wrote no sample, so its options pin nothing: the rerun with the hinted `--camera right`
+    writes the samples without `--overwrite` (before: refused, "prepared with other parameters")."""
     raw = linked_copy(kitti_synth, tmp_path / "raw")
     shutil.rmtree(raw / "sequences" / "00" / "image_2")
-    result = CliRunner().invoke(app, ["prepare", "kitti", "--raw", str(raw), "--out", str(tmp_path / "out"), "--quiet", "--fuse-scans", "0", "--voxel", "0.2"])
+    command = ["prepare", "kitti", "--raw", str(raw), "--out", str(tmp_path / "out"), "--quiet", "--fuse-scans", "0", "--voxel", "0.2"]
+    result = CliRunner().invoke(app, command)
     assert result.exit_code == 1, result.output
     assert "no samples written" in result.output and "missing_file: 7" in result.output and "use --camera right" in result.output
-    ok = CliRunner().invoke(app, ["prepare", "kitti", "--raw", str(raw), "--out", str(tmp_path / "out"), "--quiet", "--fuse-scans", "0", "--voxel", "0.2", "--camera", "right", "--overwrite"])
+    ok = CliRunner().invoke(app, [*command, "--camera", "right"])
     assert ok.exit_code == 0 and "7 samples written" in ok.output, ok.output
+    manifest = read_manifest(tmp_path / "out" / "kitti")
+    assert manifest["scenes"]["00"]["parameters"]["options"]["camera"] == "right" and manifest["scenes"]["00"]["n_samples"] == 7
+    assert "mixed_parameters" not in manifest and {s.sequence for s in read_samples(tmp_path / "out")} == {"image_3"}
 
 
 def test_kitti_root_is_found_below_raw(kitti_synth, tmp_path):

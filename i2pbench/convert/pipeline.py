@@ -99,12 +99,13 @@ def check_name(converter: Converter, kind: str, name: str) -> None:
 
 
 def check_parameters(dataset_dir: Path, parameters: dict[str, Any], overwrite: bool) -> None:
-    """Refuse to mix samples made with other parameters in one dataset unless `overwrite` is set."""
+    """Refuse to mix samples made with other parameters in one dataset unless `overwrite` is set. A scene
+    that gave no sample pins nothing: its entry is replaced by the rerun (e.g. with another `--camera`)."""
     manifest = read_manifest(dataset_dir)
     if manifest is None or overwrite:
         return
     key = parameters_key(parameters)
-    stale = sorted(s for s, e in manifest.get("scenes", {}).items() if e.get("parameters_key") != key)
+    stale = sorted(s for s, e in manifest.get("scenes", {}).items() if e.get("n_samples") and e.get("parameters_key") != key)
     if stale:
         old = scene_parameters(manifest, stale[0])
         diff = {k: (old.get(k), parameters.get(k)) for k in sorted(set(old) | set(parameters)) if old.get(k) != parameters.get(k)}
