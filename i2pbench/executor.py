@@ -42,19 +42,22 @@ class ExecutorConfig:
     """Where tasks run.
 
     executor: `local` (in this process), `process` (a pool of worker processes) or `ray` (Ray tasks on a
-      private local Ray, or on the cluster at `address`; needs the `ray` extra).
+      private local Ray, or on the cluster at `address`; needs the `ray` extra); `auto` (the default) is
+      `ray` with an address, else `process` with more than one worker, else `local`.
     workers: worker processes (`process`), or CPUs of the private local Ray (`ray` without `address`).
     address: Ray only: the address of a running cluster (`ray start --head` prints it; `auto` joins the one
       started on this machine); outputs must then live on a file system every node sees.
     """
 
-    executor: Literal["local", "process", "ray"] = "local"
+    executor: Literal["auto", "local", "process", "ray"] = "auto"
     workers: int = 1
     address: str | None = None
 
     def __post_init__(self) -> None:
+        if self.executor == "auto":  # resolved here: `executor` is always one of EXECUTORS afterwards
+            object.__setattr__(self, "executor", "ray" if self.address else "process" if self.workers > 1 else "local")
         if self.executor not in EXECUTORS:
-            raise ConfigError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
+            raise ConfigError(f"executor must be auto or one of {EXECUTORS}, got {self.executor!r}")
         if self.workers < 1:
             raise ConfigError(f"workers must be at least 1, got {self.workers}")
         if self.address is not None and self.executor != "ray":
@@ -162,10 +165,15 @@ def _ray(task, items: Sequence, config: ExecutorConfig, setup, setup_args, order
     ray = ensure_ray(config)
     if setup is not None:  # per-worker state: one actor per worker, each set up once
         actor = ray.remote(_RayWorker)
-        pool = ray.util.ActorPool([actor.remote(setup, setup_args) for _ in range(min(config.workers, len(items)))])
+        actors = [actor.remote(setup, setup_args) for _ in range(min(config.workers, len(items)))]
+        pool = ray.util.ActorPool(actors)
         mapped = (pool.map if ordered else pool.map_unordered)(lambda a, job: a.run.remote(*job), [(k, task, item) for k, item in enumerate(items)])
-        for k, outcome in mapped:
-            yield Outcome(k, items[k], *outcome)
+        try:
+            for k, outcome in mapped:
+                yield Outcome(k, items[k], *outcome)
+        finally:  # also when the caller stops early: no task goes on running (or writing) behind its back
+            for a in actors:
+                ray.kill(a)
         return
     remote = ray.remote(_indexed)
     refs = [remote.options(**(resources(item) if resources else {})).remote((k, task, item)) for k, item in enumerate(items)]

@@ -3,8 +3,10 @@ manifest per dataset.
 
 Layout: `DATA/<dataset>/<scene>/part-NNNNN.parquet` (samples, one row group each),
 `DATA/<dataset>/<scene>/clouds-NNNNN.parquet` (clouds, one row and one row group each) and
-`DATA/<dataset>/manifest.json`. A scene is written to temporary files and renamed into place only when
-complete, so an interrupted run leaves no partial file; a scene listed in the manifest with the same
+`DATA/<dataset>/manifest.json`. A scene is written to temporary files, by one writer or by several (one
+per part, `DatasetWriter.scene_writer(scene, part)`, each in its own process), and renamed into place by
+`DatasetWriter.commit` only when complete, so an interrupted run leaves no partial file (its temporary
+files are removed by the next run, `clear_temporaries`); a scene listed in the manifest with the same
 parameters is skipped on a rerun unless `overwrite` is set. `rewrite_scene` replaces the samples of
 existing parts (migration, re-segmentation) with the same guarantee per part.
 """
@@ -125,20 +127,25 @@ def check_name(kind: str, name: str) -> str:
     return name
 
 
-class _TableFiles:
-    """Temporary Parquet files `.<stem>-NNNNN.parquet.tmp` of one table, rolled over at `part_bytes`;
-    `commit` renames them to `<stem>-NNNNN.parquet`."""
+TEMP_GLOBS = (".part-*.parquet.tmp", ".clouds-*.parquet.tmp")
 
-    def __init__(self, folder: Path, stem: str, options: dict[str, Any], part_bytes: int, first_index: int = 0):
+
+class _TableFiles:
+    """Temporary Parquet files `.<stem>-NNNNN.parquet.tmp` of one table, rolled over at `part_bytes`
+    (`.<stem>-<label>-NNN.parquet.tmp` with a `label`: the files of one of several writers of a scene);
+    `commit` renames them to `<stem>-NNNNN.parquet` (`DatasetWriter.commit` numbers labelled ones)."""
+
+    def __init__(self, folder: Path, stem: str, options: dict[str, Any], part_bytes: int, first_index: int = 0, label: str | None = None):
         self.folder, self.stem, self.options, self.part_bytes = folder, stem, options, part_bytes
-        self.first_index = first_index
+        self.first_index, self.label = first_index, label
         self._writer: pq.ParquetWriter | None = None
         self._written = 0
         self.temp: list[Path] = []
 
     def write(self, table: pa.Table, row_group_size: int) -> None:
         if self._writer is None:
-            path = self.folder / f".{self.stem}-{self.first_index + len(self.temp):05d}.parquet.tmp"
+            number = f"{self.first_index + len(self.temp):05d}" if self.label is None else f"{self.label}-{len(self.temp):03d}"
+            path = self.folder / f".{self.stem}-{number}.parquet.tmp"
             self.temp.append(path)
             self._writer = pq.ParquetWriter(path, table.schema, **self.options)
             self._written = 0
@@ -170,9 +177,9 @@ class _TableFiles:
 class CloudWriter:
     """Streams the distinct clouds of one scene into temporary cloud tables, each cloud once."""
 
-    def __init__(self, folder: Path, metadata: dict[str, Any], part_bytes: int | None = None, first_index: int = 0):
+    def __init__(self, folder: Path, metadata: dict[str, Any], part_bytes: int | None = None, first_index: int = 0, label: str | None = None):
         self.metadata = {**metadata, "table": "clouds"}
-        self.files = _TableFiles(folder, "clouds", CLOUD_OPTIONS, part_bytes or PART_BYTES, first_index)
+        self.files = _TableFiles(folder, "clouds", CLOUD_OPTIONS, part_bytes or PART_BYTES, first_index, label)
         self.ids: set[str] = set()
 
     def add(self, cloud: CloudRow) -> None:
@@ -187,12 +194,12 @@ class PartWriter:
     """Streams samples of one scene into temporary sample tables and their clouds into `clouds`;
     `commit` renames the sample tables into place (commit the clouds first)."""
 
-    def __init__(self, scene_dir: Path, metadata: dict[str, Any], clouds: CloudWriter, part_bytes: int | None = None):
+    def __init__(self, scene_dir: Path, metadata: dict[str, Any], clouds: CloudWriter, part_bytes: int | None = None, label: str | None = None):
         self.metadata = {**metadata, "table": "samples"}
         self.media = MediaEncoding(**{k: metadata["media"][k] for k in ("image", "depth")})
         codecs = sample_compression(self.media)
         options = dict(compression=codecs, use_dictionary=False, write_statistics=list(STATISTICS_COLUMNS))  # no dictionary in one-row groups
-        self.files = _TableFiles(scene_dir, "part", options, part_bytes or PART_BYTES)
+        self.files = _TableFiles(scene_dir, "part", options, part_bytes or PART_BYTES, label=label)
         self.clouds = clouds
         self._rows: list[dict[str, Any]] = []
         self.count = 0
@@ -230,8 +237,9 @@ class PartWriter:
 
 @dataclass(frozen=True)
 class StagedScene:
-    """A scene written to temporary files, not in place yet: what `DatasetWriter.commit` renames and records
-    (picklable: a worker can write a scene and leave the commit to the process that owns the manifest)."""
+    """A scene (or one part of it) written to temporary files, not in place yet: what `DatasetWriter.commit`
+    renames and records (picklable: a worker can write a part and leave the commit to the process that owns
+    the manifest; `joined` makes one scene of its parts)."""
 
     scene: str
     clouds: tuple[Path, ...]
@@ -245,6 +253,25 @@ class StagedScene:
         """Delete the temporary files."""
         for path in (*self.clouds, *self.parts):
             path.unlink(missing_ok=True)
+
+    @staticmethod
+    def joined(scene: str, parts: Sequence[StagedScene], skipped: Sequence[dict[str, Any]]) -> StagedScene:
+        """One scene of its staged parts, in order (their files numbered in that order on commit), with
+        the scene's `skipped` entries (`skip_entry`)."""
+        splits: Counter = Counter()
+        for part in parts:
+            splits.update(part.splits)
+        clouds = tuple(p for part in parts for p in part.clouds)
+        files = tuple(p for part in parts for p in part.parts)
+        return StagedScene(scene, clouds, files, dict(splits), sum(p.n_samples for p in parts), sum(p.n_clouds for p in parts), tuple(skipped))
+
+
+def skip_entry(frame: Any, path: str | os.PathLike | None, reason: str, detail: str = "") -> dict[str, Any]:
+    """A skipped frame as the manifest records it (logged as a warning): `reason` is a short code (e.g.
+    `missing_pose`), `detail` the message."""
+    entry = {"frame": frame, "path": None if path is None else str(path), "reason": reason, "detail": detail}
+    log.warning("skipped frame %s (%s): %s %s", frame, entry["path"], reason, detail)
+    return entry
 
 
 @dataclass
@@ -267,10 +294,8 @@ class SceneWriter:
         self.splits.update(row["split"] for row in rows)
 
     def skip(self, frame: Any, path: str | os.PathLike | None, reason: str, detail: str = "") -> None:
-        """Record a frame that was left out: `reason` is a short code (e.g. `missing_pose`), `detail` the message."""
-        entry = {"frame": frame, "path": None if path is None else str(path), "reason": reason, "detail": detail}
-        log.warning("skipped frame %s (%s): %s %s", frame, entry["path"], reason, detail)
-        self.skipped.append(entry)
+        """Record a frame that was left out (see `skip_entry`)."""
+        self.skipped.append(skip_entry(frame, path, reason, detail))
 
     @property
     def count(self) -> int:
@@ -329,16 +354,29 @@ class DatasetWriter:
             return False
         return all((self.dataset_dir / rel).exists() for rel in entry["files"])
 
-    def scene_writer(self, scene: str) -> SceneWriter:
+    def scene_writer(self, scene: str, part: int | None = None) -> SceneWriter:
         """A writer of one scene's temporary files (`stage` it, then `commit` the staged scene here or
-        after it came back from a worker)."""
+        after it came back from a worker), or with `part` of that part's own temporary files, so that
+        several writers, one per part, can write a scene at once (`StagedScene.joined` them, then commit).
+        Picklable until it writes: a worker process can be given it."""
         scene_dir = self.dataset_dir / check_name("scene", scene)
         scene_dir.mkdir(parents=True, exist_ok=True)
-        return SceneWriter(scene, PartWriter(scene_dir, self.metadata, CloudWriter(scene_dir, self.metadata)))
+        label = None if part is None else f"{part:05d}"
+        return SceneWriter(scene, PartWriter(scene_dir, self.metadata, CloudWriter(scene_dir, self.metadata, label=label), label=label))
+
+    def clear_temporaries(self, scene: str) -> list[Path]:
+        """Delete the temporary files a killed run left in a scene folder (call before writing the scene,
+        not while any of its writers runs); returns them."""
+        scene_dir = self.dataset_dir / check_name("scene", scene)
+        stale = [p for glob in TEMP_GLOBS for p in scene_dir.glob(glob)]
+        for path in stale:
+            path.unlink()
+        return stale
 
     @contextmanager
     def scene(self, scene: str) -> Iterator[SceneWriter]:
         """Write one scene atomically: on any exception nothing of it is kept."""
+        self.clear_temporaries(scene)
         writer = self.scene_writer(scene)
         try:
             yield writer
@@ -348,11 +386,12 @@ class DatasetWriter:
         self.commit(writer.stage())
 
     def commit(self, staged: StagedScene) -> None:
-        """Rename a staged scene's files into place (clouds first, then samples), delete the scene's files
-        it replaces, and record it in the manifest."""
+        """Rename a staged scene's files into place (clouds first, then samples), numbered in their staged
+        order (`clouds-00000`, ... and `part-00000`, ...), delete the scene's files it replaces, and record
+        it in the manifest (written through a rename: the scene is done only once that is in place)."""
         scene_dir = self.dataset_dir / staged.scene
         old = set(scene_files(scene_dir))
-        paths = [_final(p) for p in (*staged.clouds, *staged.parts)]
+        paths = [scene_dir / f"{stem}-{k:05d}.parquet" for stem, temp in (("clouds", staged.clouds), ("part", staged.parts)) for k in range(len(temp))]
         for tmp, path in zip((*staged.clouds, *staged.parts), paths):
             os.replace(tmp, path)
         for stale in old - set(paths):

@@ -85,7 +85,7 @@ def run_prepare(dataset: str, values: dict[str, Any]) -> None:
 
     from ..config import from_mapping
     from ..convert import CONVERTERS, PrepareConfig
-    from ..convert.pipeline import prepare
+    from ..convert.pipeline import parallelism, prepare
     from ..segment import annotator_factory
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(message)s")
@@ -104,6 +104,11 @@ def run_prepare(dataset: str, values: dict[str, Any]) -> None:
         typer.echo(tabulate(rows, headers=["scene", "train", "val", "test", *(f"skip:{r}" for r in reasons)]))
     if summary.reused:
         typer.echo(f"already prepared (use --overwrite to redo): {', '.join(summary.reused)}")
+    if summary.tasks:
+        ran, warning = parallelism(summary, executor)
+        typer.echo(ran)
+        if warning:
+            typer.secho(f"warning: {warning}", fg="yellow")
     for where, why in summary.ignored.items():
         typer.secho(f"left out {where}: {why}", fg="yellow")
     if summary.mixed_parameters:

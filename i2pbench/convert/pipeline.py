@@ -1,19 +1,21 @@
-"""The generic `prepare` pipeline: scenes -> pairing tasks -> (workers) samples -> atomic parts.
+"""The generic `prepare` pipeline: scenes -> pairing tasks -> parts -> (workers) temporary files -> atomic scenes.
 
 For each scene not already done (`DatasetWriter.is_done`), the sequences' frames are cut into
-`PairingTask`s; a `tasks.TaskRunner` (in this process or in each worker) loads the task's frames, builds
-the cloud, pairs images with it and returns finished samples and skip records. A bad frame is skipped
-and recorded in the manifest; under `strict` it stops the scene, which then leaves nothing behind.
+`PairingTask`s (fragments; KITTI: one per frame), and those, in order, into parts of whole tasks holding
+at least PART_IMAGES image frames (`part_jobs`): the parts are the executor's tasks, on every back end
+(`local`: in this process; `process`: a pool of spawned workers; `ray`: Ray actors). A worker runs its
+part's tasks with its `tasks.TaskRunner` (load the frames, build the cloud, pair images with it, encode
+the samples) and writes the part's own temporary sample and cloud tables (`write_part`; on a cluster
+they go to the file system it shares, so no sample travels back to the driver). This process commits a
+scene once its last part is in, scene by scene in order: it renames the parts' files into place
+numbered in part order and records the scene in the manifest. The cut depends on the tasks alone, so
+the files are byte-identical whatever the executor and the number of workers.
 
-Two ways to spread the work (`executor`):
-- `local` / `process`: the tasks (fragments) run in this process or a pool of worker processes, in task
-  order, and this process writes their samples, so the output does not depend on the number of workers;
-- `ray`: every scene is one Ray task that runs its fragments and writes the scene's temporary files
-  itself, on a file system the cluster shares, so no sample travels back to the driver; the driver
-  renames them into place and updates the manifest, scene by scene in order. Same files as `local`.
-
-Names (dataset, scenes, sequences) are checked before anything is written; a run that writes no sample
-(and reuses none) ends with a ConversionError saying what was skipped and why.
+A bad frame is skipped and recorded in the manifest; under `strict` it stops the run: the scenes before
+it stay committed, nothing of its scene or a later one is left behind. A killed run leaves only
+temporary files, which the next run removes before it writes the scene again. Names (dataset, scenes,
+sequences) are checked before anything is written; a run that writes no sample (and reuses none) ends
+with a ConversionError saying what was skipped and why.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import logging
 import os
 from collections import Counter
 from collections.abc import Callable, Sequence
-from contextlib import ExitStack, closing
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,14 +32,19 @@ from typing import Any
 from ..errors import ConfigError, ConversionError
 from ..executor import ExecutorConfig, map_tasks
 from ..format import name_problem
-from ..store import DatasetWriter, SceneWriter, StagedScene, parameters_key, read_manifest, scene_parameters
+from ..store import DatasetWriter, SceneWriter, StagedScene, parameters_key, read_manifest, scene_parameters, skip_entry
 from .base import Converter
 from .config import PrepareConfig
 from .hooks import Annotator
 from .pairing import PairingTask
-from .tasks import TaskResult, init_worker, run_in_worker, worker
+from .records import FrameSkip
+from .tasks import init_worker, worker
 
 log = logging.getLogger(__name__)
+
+# Image frames per part (at least; whole pairing tasks): the unit of parallel work and of the part files,
+# ~13 MB of samples at 640x480 with the default media, several tasks per worker on a 200-frame sequence.
+PART_IMAGES = 20
 
 REASON_HINTS = {
     "low_overlap": "lower --min-overlap (or shorten --fragment-frames)",
@@ -49,7 +56,8 @@ REASON_HINTS = {
 @dataclass
 class PrepareSummary:
     """Per scene: samples written by split, frames skipped by reason, or that it was already done; raw
-    folders that were left out and why; scenes of the dataset that keep other parameters."""
+    folders that were left out and why; scenes of the dataset that keep other parameters; how many
+    tasks (parts) the run made and how many worker processes ran them."""
 
     dataset_dir: Path
     written: dict[str, Counter] = field(default_factory=dict)
@@ -57,6 +65,8 @@ class PrepareSummary:
     reused: list[str] = field(default_factory=list)
     ignored: dict[str, str] = field(default_factory=dict)
     mixed_parameters: list[str] = field(default_factory=list)
+    tasks: int = 0
+    workers: int = 0
 
     @property
     def n_samples(self) -> int:
@@ -115,42 +125,78 @@ def check_parameters(dataset_dir: Path, parameters: dict[str, Any], overwrite: b
         )
 
 
-def _absorb(writer: SceneWriter, result: TaskResult, strict: bool, seen: set[tuple]) -> None:
-    """Add one task's samples and skips to its scene (each skipped frame and reason once); under `strict`
-    a bad frame raises ConversionError."""
-    for skip in result.skips:
-        if strict and skip.bad_input:
-            raise ConversionError(f"--strict: {skip.message()}")
-        if (skip.sequence, skip.frame, skip.reason) not in seen:
-            seen.add((skip.sequence, skip.frame, skip.reason))
-            writer.skip(f"{skip.sequence}/{skip.frame}", skip.path, skip.reason, skip.detail)
-    writer.add_rows(result.rows)
+@dataclass(frozen=True)
+class PartJob:
+    """One task of the executor: consecutive pairing tasks of one scene (whole fragments; KITTI: frames)
+    that one worker turns into the scene's part number `index`, written to that part's own temporary
+    sample and cloud tables through `writer` (not opened yet); the process that owns the manifest commits."""
+
+    scene: str
+    index: int
+    tasks: tuple[PairingTask, ...]
+    writer: SceneWriter
+    strict: bool
+
+    @property
+    def frames(self) -> int:
+        return sum(len(t.refs) for t in self.tasks)
 
 
 @dataclass(frozen=True)
-class SceneJob:
-    """One scene's pairing tasks and the writer whose temporary files they go to (a Ray task)."""
+class PartResult:
+    """A part written to temporary files, the frames it left out (in task order), and the id of the
+    process that wrote it."""
 
-    scene: str
-    tasks: tuple[PairingTask, ...]
-    writer: DatasetWriter
-    strict: bool
+    staged: StagedScene
+    skips: tuple[FrameSkip, ...]
+    pid: int
 
 
-def convert_scene(job: SceneJob) -> StagedScene:
-    """Run a scene's tasks in order in this worker and write its temporary files (the driver commits)."""
+def write_part(job: PartJob) -> PartResult:
+    """Run a part's pairing tasks in order in this worker and write the part's temporary files; under
+    `strict` a bad frame raises ConversionError and the part's files are removed."""
     from threadpoolctl import threadpool_limits
 
-    writer = job.writer.scene_writer(job.scene)
-    seen: set[tuple] = set()
+    skips: list[FrameSkip] = []
     try:
+        # Per-point work is (N,3)@(3,3) products: BLAS threads only contend with the other workers.
         with threadpool_limits(1):
             for task in job.tasks:
-                _absorb(writer, worker()(task), job.strict, seen)
+                result = worker()(task)
+                bad = [skip for skip in result.skips if job.strict and skip.bad_input]
+                if bad:
+                    raise ConversionError(f"--strict: {bad[0].message()}")
+                job.writer.add_rows(result.rows)
+                skips += result.skips
     except BaseException:
-        writer.abort()
+        job.writer.abort()
         raise
-    return writer.stage()
+    return PartResult(job.writer.stage(), tuple(skips), os.getpid())
+
+
+def part_jobs(writer: DatasetWriter, scene: str, tasks: Sequence[PairingTask], strict: bool) -> list[PartJob]:
+    """A scene's pairing tasks cut into parts of whole tasks holding at least PART_IMAGES image frames
+    each (the last one fewer): the cut depends on the tasks alone, never on the workers."""
+    groups: list[list[PairingTask]] = [[]]
+    for task in tasks:
+        if sum(len(t.images) for t in groups[-1]) >= PART_IMAGES:
+            groups.append([])
+        groups[-1].append(task)
+    return [PartJob(scene, k, tuple(group), writer.scene_writer(scene, k), strict) for k, group in enumerate(groups) if group]
+
+
+def commit_scene(writer: DatasetWriter, scene: str, parts: Sequence[PartResult]) -> StagedScene:
+    """Commit a scene's parts (in part order) as one scene: its skipped frames each recorded once (a frame
+    can be left out by several overlapping tasks) and logged here, in the process that owns the manifest."""
+    seen: set[tuple] = set()
+    skipped = []
+    for skip in (s for part in parts for s in part.skips):
+        if (skip.sequence, skip.frame, skip.reason) not in seen:
+            seen.add((skip.sequence, skip.frame, skip.reason))
+            skipped.append(skip_entry(f"{skip.sequence}/{skip.frame}", skip.path, skip.reason, skip.detail))
+    staged = StagedScene.joined(scene, [part.staged for part in parts], skipped)
+    writer.commit(staged)
+    return staged
 
 
 def _plan(converter: Converter, chosen: list[str], config: PrepareConfig, writer: DatasetWriter, summary: PrepareSummary) -> dict[str, list[PairingTask]]:
@@ -162,6 +208,7 @@ def _plan(converter: Converter, chosen: list[str], config: PrepareConfig, writer
             log.info("%s: already prepared with these parameters; skipped (use --overwrite to redo)", scene)
             summary.reused.append(scene)
             continue
+        writer.clear_temporaries(scene)  # what a killed run left
         tasks = []
         for sequence in converter.scene_sequences(scene):
             check_name(converter, "sequence", sequence)
@@ -204,71 +251,55 @@ def prepare(
     for scene in [s for s, tasks in todo.items() if not tasks]:  # every sequence empty: nothing to write
         summary.written[scene], summary.skipped[scene] = Counter(), Counter()
         del todo[scene]
-    setup_args = (converter, config, annotator, executor.executor != "local")
-    if executor.executor == "ray":
-        _prepare_scenes_on_ray(todo, writer, config, executor, setup_args, summary, progress)
-    else:
-        _prepare_tasks(todo, writer, config, executor, setup_args, summary, progress)
+    jobs = [job for scene, tasks in todo.items() for job in part_jobs(writer, scene, tasks, config.strict)]
+    summary.tasks = len(jobs)
+    _run_parts(jobs, writer, executor, (converter, config, annotator, executor.executor != "local"), summary, progress)
     summary.mixed_parameters = list(writer.manifest.get("mixed_parameters", []))
     if summary.n_samples == 0 and not summary.reused:
         raise ConversionError(nothing_written(converter, summary))
     return summary
 
 
-def _prepare_tasks(todo, writer: DatasetWriter, config: PrepareConfig, executor: ExecutorConfig, setup_args: tuple, summary: PrepareSummary, progress: bool) -> None:
-    """local / process: the fragments of every scene in task order; this process writes them."""
+def _run_parts(jobs: list[PartJob], writer: DatasetWriter, executor: ExecutorConfig, setup_args: tuple, summary: PrepareSummary, progress: bool) -> None:
+    """Write the parts on the executor's workers, in any number at once, and commit each scene here, in
+    scene order, once its last part is in. On a failure the scenes before it stay committed and every
+    later scene's temporary files are removed (the workers are stopped first)."""
     from tqdm import tqdm
 
-    items = [task for tasks in todo.values() for task in tasks]
-    outcomes = map_tasks(run_in_worker, items, executor, setup=init_worker, setup_args=setup_args, ordered=True)
-    remaining = Counter(scene for scene, tasks in todo.items() for _ in tasks)
-    current = None  # the scene being written (its tasks come in order)
-    with closing(outcomes), ExitStack() as scene_stack:
-        for outcome in outcomes:
-            scene = outcome.item.refs[0].scene
-            if current is None:  # the first task of a scene opens it
-                current = scene
-                sw = scene_stack.enter_context(writer.scene(scene))
-                frames = sum(len(t.refs) for t in todo[scene])
-                bar = scene_stack.enter_context(tqdm(total=frames, desc=scene, unit="frame", disable=not progress))
-                seen: set[tuple] = set()
-            result = outcome.result()
-            _absorb(sw, result, config.strict, seen)
-            bar.update(result.frames)
-            bar.set_postfix(samples=sw.count, skipped=len(sw.skipped))
-            remaining[scene] -= 1
-            if remaining[scene] == 0:  # its last task: commit the scene before any other work
-                scene_stack.close()
-                current = None
-                summary.written[scene] = Counter(sw.splits)
-                summary.skipped[scene] = Counter(s["reason"] for s in sw.skipped)
+    remaining = Counter(job.scene for job in jobs)
+    done: dict[str, list[PartResult]] = {}
+    pids: set[int] = set()
+    outcomes = map_tasks(write_part, jobs, executor, setup=init_worker, setup_args=setup_args, ordered=True)
+    try:
+        with closing(outcomes), tqdm(total=sum(job.frames for job in jobs), desc=writer.dataset, unit="frame", disable=not progress) as bar:
+            for outcome in outcomes:
+                part = outcome.result()
+                scene = outcome.item.scene
+                done.setdefault(scene, []).append(part)
+                pids.add(part.pid)
+                bar.update(outcome.item.frames)
+                remaining[scene] -= 1
+                if remaining[scene] == 0:
+                    staged = commit_scene(writer, scene, done.pop(scene))
+                    summary.written[scene] = Counter(staged.splits)
+                    summary.skipped[scene] = Counter(s["reason"] for s in staged.skipped)
+    except BaseException:
+        for scene in [s for s, n in remaining.items() if n > 0]:
+            writer.clear_temporaries(scene)
+        raise
+    finally:
+        summary.workers = len(pids)
 
 
-def _prepare_scenes_on_ray(todo, writer: DatasetWriter, config: PrepareConfig, executor: ExecutorConfig, setup_args: tuple, summary: PrepareSummary, progress: bool) -> None:
-    """ray: one task per scene writing its own temporary files; committed here in scene order. On a
-    failure the scenes before it stay committed, the later ones' temporary files are removed."""
-    from tqdm import tqdm
-
-    jobs = [SceneJob(scene, tuple(tasks), writer, config.strict) for scene, tasks in todo.items()]
-    outcomes = map_tasks(convert_scene, jobs, executor, setup=init_worker, setup_args=setup_args, ordered=True)
-    failure: BaseException | None = None
-    with closing(outcomes), tqdm(total=len(jobs), desc=writer.dataset, unit="scene", disable=not progress) as bar:
-        for outcome in outcomes:
-            if failure is not None:
-                if outcome.ok:
-                    outcome.value.abort()
-                continue
-            try:
-                staged = outcome.result()
-            except BaseException as exc:  # kept to raise once the later scenes' files are cleaned up
-                failure = exc
-                continue
-            writer.commit(staged)
-            summary.written[staged.scene] = Counter(staged.splits)
-            summary.skipped[staged.scene] = Counter(s["reason"] for s in staged.skipped)
-            bar.update(1)
-    if failure is not None:
-        raise failure
+def parallelism(summary: PrepareSummary, executor: ExecutorConfig) -> tuple[str, str | None]:
+    """What ran in parallel, said after a run: how many tasks (parts) it made and how many workers ran
+    them, and a warning when the workers asked for outnumber the tasks (or `local` ignores them)."""
+    ran = f"{summary.tasks} task(s) (parts of at least {PART_IMAGES} image frames, whole fragments) ran on {summary.workers} worker(s) ({executor.executor})"
+    if executor.executor == "local" and executor.workers > 1:
+        return ran, f"--executor local runs every task in this process: --workers {executor.workers} is ignored (leave --executor out, or use process or ray)"
+    if executor.workers > summary.tasks and not executor.address:
+        return ran, f"--workers {executor.workers} exceeds the {summary.tasks} task(s): at most {summary.tasks} worker(s) had work (scenes split into parts of at least {PART_IMAGES} image frames)"
+    return ran, None
 
 
 def nothing_written(converter: Converter, summary: PrepareSummary) -> str:

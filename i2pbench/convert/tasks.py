@@ -27,9 +27,8 @@ from .records import FrameError, FrameSkip
 
 @dataclass
 class TaskResult:
-    """What one task produced: its samples in frame order, encoded by `samples_to_rows` (so media encoding
-    and cloud hashing run in the worker, not in the writing process; the images of a fragment share one
-    `CloudRow`, pickled once), and the frames it left out."""
+    """What one task produced: its samples in frame order, encoded by `samples_to_rows` (media encoded and
+    clouds hashed; the images of a fragment share one `CloudRow`), and the frames it left out."""
 
     rows: list[dict[str, Any]]
     skips: list[FrameSkip]
@@ -176,12 +175,3 @@ def worker() -> TaskRunner:
     if _WORKER is None:
         raise RuntimeError("init_worker was not called in this process")
     return _WORKER
-
-
-def run_in_worker(task: PairingTask) -> TaskResult:
-    """Run one task with this process's TaskRunner."""
-    from threadpoolctl import threadpool_limits
-
-    # Per-point work is (N,3)@(3,3) products: BLAS threads only contend with the other workers.
-    with threadpool_limits(1):
-        return worker()(task)
