@@ -1,13 +1,15 @@
-"""Conversion speed of `prepare 7scenes` (format_version 2, 1 and 2 workers, default and PNG media) against
-a plain per-frame numpy + Open3D script, measured in interleaved rounds in one process.
+"""Conversion speed of `prepare 7scenes` on one scene (1 worker in this process; 2 workers on the
+process and Ray back ends) against a plain per-frame numpy + Open3D script, in interleaved rounds in one
+process; the CPU time of every run (all its processes) says how many cores it really had.
 
-Both sides read the same synthetic 7-Scenes frames (`i2pbench.synth`), register depth into the colour
-camera, back-project it, fuse each fragment of `--fragment-frames` frames in its first camera and
-voxel-downsample it at 1.5 cm with colour averaging. The baseline does that and nothing more, with the
-usual single voxel_down_sample of the whole fragment; `prepare` additionally resizes/quantises depth,
-computes overlaps, encodes media and writes the sample and cloud tables and the manifest. `--profile`
-prints where a 1-worker `prepare` spends its time. Run:
-    .venv/bin/python bench/bench_prepare.py [--frames 100] [--fragment-frames 5] [--rounds 3] [--profile]
+Both sides read the same synthetic 7-Scenes scene (`i2pbench.synth`: 2 sequences of `--frames` frames),
+register depth into the colour camera, back-project it, fuse each fragment of `--fragment-frames` frames
+in its first camera and voxel-downsample it at 1.5 cm with colour averaging. The baseline does that and
+saves each fragment's cloud (`.npy`), with the usual single voxel_down_sample of the whole fragment;
+`prepare` additionally resizes/quantises depth, computes overlaps, encodes media and writes the sample
+and cloud tables and the manifest. The 2-worker outputs are checked byte for byte against the 1-worker
+one. `--profile` prints where a 1-worker `prepare` spends its time. Run:
+    .venv/bin/python bench/bench_prepare.py [--frames 100] [--fragment-frames 5] [--rounds 2] [--profile]
 """
 
 from __future__ import annotations
@@ -29,12 +31,15 @@ from threadpoolctl import threadpool_limits
 
 from i2pbench.convert import PrepareConfig, CONVERTERS
 from i2pbench.convert.pipeline import prepare
-from i2pbench.executor import ExecutorConfig
+from i2pbench.executor import ExecutorConfig, ensure_ray
+from i2pbench.geometry import transform
+from i2pbench.manifest import sha256_file
 from i2pbench.reader import SampleReader
 
 
-def plain_fragment_clouds(raw: Path, fragment_frames: int, voxel: float) -> tuple[int, list[np.ndarray]]:
-    """The baseline: a straightforward script, frame by frame, one Open3D downsample per fragment."""
+def plain_fragment_clouds(raw: Path, fragment_frames: int, voxel: float, out: Path) -> tuple[int, list[np.ndarray]]:
+    """The baseline: a straightforward script, frame by frame, one Open3D downsample per fragment, each
+    fragment's points and colours saved to `out`."""
     import open3d as o3d
 
     frames, clouds = 0, []
@@ -66,7 +71,9 @@ def plain_fragment_clouds(raw: Path, fragment_frames: int, voxel: float) -> tupl
                 pcd.colors = o3d.utility.Vector3dVector(rgb[v, u] / 255.0)
                 fused += pcd
                 frames += 1
-            clouds.append(np.asarray(fused.voxel_down_sample(voxel).points))
+            down = fused.voxel_down_sample(voxel)
+            clouds.append(np.asarray(down.points))
+            np.save(out / f"{seq.parent.name}-{seq.name}-{start:06d}.npy", np.hstack([clouds[-1], np.asarray(down.colors)]))
     return frames, clouds
 
 
@@ -131,24 +138,27 @@ def parallel_capacity() -> float:
     return 2 * alone / together
 
 
-VARIANTS = {  # name: (workers, image encoding, depth encoding)
-    "prepare v2, 1 worker": (1, None, None),
-    "prepare v2, 2 workers": (2, None, None),
-    "prepare v2 PNG media, 2 workers": (2, "png", "png"),
+VARIANTS = {  # name: executor
+    "prepare, 1 worker (local)": ExecutorConfig("local", 1),
+    "prepare, 2 workers (process)": ExecutorConfig("process", 2),
+    "prepare, 2 workers (ray)": ExecutorConfig("ray", 2),
 }
 
 
-def run_prepare(raw: Path, fragment_frames: int, workers: int, image: str | None, depth: str | None) -> tuple[float, float, Path, object]:
+def run_prepare(raw: Path, fragment_frames: int, executor: ExecutorConfig) -> tuple[float, float, Path, object]:
     """Wall seconds, CPU seconds (all processes), output folder and summary of one prepare."""
     out = Path(tempfile.mkdtemp(prefix="i2p-bench-out-"))
-    media = {k: v for k, v in (("image_encoding", image), ("depth_encoding", depth)) if v is not None}
-    config = PrepareConfig(fragment_frames=fragment_frames, min_overlap=0.0, **media)
-    executor = ExecutorConfig("process" if workers > 1 else "local", workers)
+    config = PrepareConfig(fragment_frames=fragment_frames, min_overlap=0.0)
     with TreeCPU() as cpu:
         start = time.perf_counter()
         summary = prepare(CONVERTERS.get("7scenes")(raw), out, config, progress=False, executor=executor)
         wall = time.perf_counter() - start
     return wall, cpu.seconds, out, summary
+
+
+def digests(root: Path) -> dict[str, str]:
+    """SHA-256 of every file under a data root, the manifest included."""
+    return {str(p.relative_to(root)): sha256_file(p) for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 STAGES = {  # stage: (module path part, function) whose cumulative times add up to it
@@ -167,7 +177,7 @@ def profile_prepare(raw: Path, fragment_frames: int, frames: int, top: int = 20)
     profiler = cProfile.Profile()
     with threadpool_limits(1):
         profiler.enable()
-        _, _, out, _ = run_prepare(raw, fragment_frames, 1, None, None)
+        _, _, out, _ = run_prepare(raw, fragment_frames, ExecutorConfig("local", 1))
         profiler.disable()
     shutil.rmtree(out)
     stats = pstats.Stats(profiler)
@@ -179,9 +189,9 @@ def profile_prepare(raw: Path, fragment_frames: int, frames: int, top: int = 20)
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=100, help="frames per sequence (2 sequences)")
+    parser.add_argument("--frames", type=int, default=100, help="frames per sequence (one scene of 2 sequences)")
     parser.add_argument("--fragment-frames", type=int, default=5)
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best of each is reported")
+    parser.add_argument("--rounds", type=int, default=2, help="interleaved rounds; the best of each is reported")
     parser.add_argument("--raw", type=Path, default=None, help="synthetic raw data (made when absent)")
     parser.add_argument("--profile", action="store_true", help="also profile a 1-worker prepare")
     args = parser.parse_args()
@@ -191,40 +201,55 @@ def main() -> None:
 
         with threadpool_limits(1):
             synthesize(raw, "7scenes", scenes=1, frames=args.frames, seed=0, overwrite=raw.exists())
+    capacity_before = parallel_capacity()
+    start = time.perf_counter()
+    ensure_ray(VARIANTS["prepare, 2 workers (ray)"])  # once per process, as in a CLI call: reported apart
+    ray_start = time.perf_counter() - start
+    with TreeCPU() as idle:  # Ray's own processes are this process's children: counted in every run's CPU
+        time.sleep(3)
     load_before = os.getloadavg()[0]
     times: dict[str, list[float]] = {"plain": [], **{name: [] for name in VARIANTS}}
     cpus: dict[str, list[float]] = {name: [] for name in times}
-    written, samples, base_clouds = {}, {}, None
+    written, samples, same, tasks, base_clouds = {}, {}, {}, {}, None
     for _ in range(args.rounds):
-        with threadpool_limits(1), TreeCPU() as cpu:  # same BLAS setting as the pipeline's workers
+        with tempfile.TemporaryDirectory(prefix="i2p-bench-plain-") as plain_out, threadpool_limits(1), TreeCPU() as cpu:  # BLAS as in the workers
             start = time.perf_counter()
-            n_frames, base_clouds = plain_fragment_clouds(raw, args.fragment_frames, 0.015)
+            n_frames, base_clouds = plain_fragment_clouds(raw, args.fragment_frames, 0.015, Path(plain_out))
             times["plain"].append(time.perf_counter() - start)
         cpus["plain"].append(cpu.seconds)
-        for name, variant in VARIANTS.items():
-            seconds, cpu_seconds, out, summary = run_prepare(raw, args.fragment_frames, *variant)
+        reference = None
+        for name, executor in VARIANTS.items():
+            seconds, cpu_seconds, out, summary = run_prepare(raw, args.fragment_frames, executor)
             times[name].append(seconds)
             cpus[name].append(cpu_seconds)
             written[name] = (sum(p.stat().st_size for p in out.rglob("*.parquet")), summary.n_samples)
+            tasks[name] = f"{summary.tasks} on {summary.workers}"
+            files = digests(out)
+            reference = reference or files
+            same[name] = same.get(name, True) and files == reference
             if name not in samples:
                 samples[name] = {s.sample_id: s for s in SampleReader(out)}
             shutil.rmtree(out)
+    ensure_ray(VARIANTS["prepare, 2 workers (ray)"]).shutdown()  # before forking the capacity probe
     base, base_cpu = min(times["plain"]), min(cpus["plain"])
-    rows = [["plain numpy + Open3D script (writes nothing)", n_frames, base, n_frames / base, 1.0, 1000 * base_cpu / n_frames, 1.0, "", ""]]
+    one = min(times["prepare, 1 worker (local)"])
+    rows = [["plain numpy + Open3D script (saves its fragment clouds)", n_frames, base, cpus["plain"][times["plain"].index(base)] / base, "", 1.0, "", 1000 * base_cpu / n_frames, "", ""]]
     for name in VARIANTS:
-        best, cpu = min(times[name]), min(cpus[name])
-        size, n = written[name]
-        rows.append([name, n_frames, best, n_frames / best, base / best, 1000 * cpu / n_frames, base_cpu / cpu, f"{size / 1e6:.1f}", f"{size / n / 1e3:.0f}"])
-    headers = ["run", "frames", "best wall s", "frames/s", "x plain (wall)", "CPU ms/frame", "x plain (CPU)", "MB written", "kB/sample"]
+        best = min(times[name])
+        cpu = cpus[name][times[name].index(best)]
+        size, _ = written[name]
+        rows.append([name, n_frames, best, cpu / best, tasks[name], base / best, one / best, 1000 * min(cpus[name]) / n_frames, f"{size / 1e6:.1f}", "yes" if same[name] else "NO"])
+    headers = ["run", "frames", "best wall s", "cores used", "tasks on workers", "x plain", "x 1 worker", "CPU ms/frame", "MB written", "same bytes as 1 worker"]
     print(tabulate(rows, headers=headers, floatfmt=".2f"))
-    print(f"{args.rounds} interleaved rounds; {os.cpu_count()} CPUs; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
-          f"two busy processes got {parallel_capacity():.2f} CPUs' worth (2.00 = two free cores)")
-    print("CPU ms/frame: all processes of the run (workers and the writing process); with W workers on W free cores the wall "
-          "time approaches CPU / W, so 'x plain (CPU)' >= 1 at 2 workers means >= 2x the plain script's frames/s there")
+    print(f"{args.rounds} interleaved rounds (best of each); {os.cpu_count()} CPUs; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
+          f"two busy processes got {capacity_before:.2f} CPUs' worth before, {parallel_capacity():.2f} after (2.00 = two free cores); Ray start-up {ray_start:.1f} s (once per process, not in its row); "
+          f"idle Ray uses {idle.seconds / 3:.2f} cores (counted in every row's CPU)")
+    print("cores used: CPU seconds of all the run's processes / its wall seconds (of its best round): the cores it really had; "
+          "with W workers on W free cores the wall time approaches the CPU time / W")
     # Both downsample the same union of points; the grids differ (origin 0 vs the cloud's minimum).
-    anchors = sorted((s for s in samples["prepare v2, 1 worker"].values() if s.frame == s.source["anchor_frame"]), key=lambda s: (s.sequence, s.frame))
-    gaps = [np.median(cKDTree(c).query(s.points)[0]) for s, c in zip(anchors, base_clouds)]
-    print(f"median NN distance pipeline cloud -> plain cloud: {1000 * float(np.mean(gaps)):.1f} mm (voxel 15 mm)")
+    anchors = sorted((s for s in samples["prepare, 1 worker (local)"].values() if s.frame == s.source["anchor_frame"]), key=lambda s: (s.sequence, s.frame))
+    gaps = [np.median(cKDTree(c).query(transform(s.T_cam_from_cloud, s.points))[0]) for s, c in zip(anchors, base_clouds)]
+    print(f"median NN distance pipeline cloud (in its anchor camera) -> plain cloud: {1000 * float(np.mean(gaps)):.1f} mm (voxel 15 mm)")
     if args.profile:
         profile_prepare(raw, args.fragment_frames, n_frames)
 

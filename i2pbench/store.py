@@ -358,8 +358,8 @@ class DatasetWriter:
         """A writer of one scene's temporary files (`stage` it, then `commit` the staged scene here or
         after it came back from a worker), or with `part` of that part's own temporary files, so that
         several writers, one per part, can write a scene at once (`StagedScene.joined` them, then commit).
-        Picklable until it writes: a worker process can be given it."""
-        scene_dir = self.dataset_dir / check_name("scene", scene)
+        Picklable until it writes: a worker process can be given it (its paths are absolute)."""
+        scene_dir = self.dataset_dir.absolute() / check_name("scene", scene)
         scene_dir.mkdir(parents=True, exist_ok=True)
         label = None if part is None else f"{part:05d}"
         return SceneWriter(scene, PartWriter(scene_dir, self.metadata, CloudWriter(scene_dir, self.metadata, label=label), label=label))
