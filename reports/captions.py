@@ -49,12 +49,23 @@ def protocol_text(run: RunData) -> str:
 
 def models_text(run: RunData) -> str:
     """The rows of learned methods (config with a `preset`) that did not run the paper's preset and
-    official fidelity, with what they ran; "" when every such row ran the paper's."""
+    official fidelity, with what they ran, and the rows that started from given weights, with those
+    weights' provenance and whether they were fine-tuned; "" when neither is the case."""
     methods = run.config.get("methods", {})
     configs = {label: (methods.get(label) or {}).get("config") or {} for label in run.methods}
     off = [f"{label}: {c['preset']} preset, {c.get('fidelity', 'project')} fidelity" for label, c in configs.items()
            if "preset" in c and (c["preset"], c.get("fidelity", "project")) != ("paper", "official")]  # fmt: skip
-    return f"not the paper's model setup (preset paper, official fidelity): {'; '.join(off)}." if off else ""
+    started = [f"{label} from {weights_text(c)}" for label, c in configs.items() if c.get("weights")]
+    parts = ([f"not the paper's model setup (preset paper, official fidelity): {'; '.join(off)}."] if off else []) + ([f"Start weights: {'; '.join(started)}."] if started else [])
+    return " ".join(parts)
+
+
+def weights_text(config: dict[str, Any]) -> str:
+    """`weights X (provenance), used as they are` or `..., fine-tuned N epochs on the cell's train split`."""
+    from i2pbench.methods.matr.weights import describe_weights  # torch: only for runs with start weights
+
+    use = "used as they are" if config.get("epochs") == 0 else f"fine-tuned {config.get('epochs')} epochs on the cell's train split"
+    return f"{describe_weights(config['weights'])}, {use}"
 
 
 def variant(run: RunData) -> str:

@@ -145,3 +145,17 @@ def test_start_weights_are_granted_to_the_sandbox_and_fingerprinted():
     assert method.sandbox_reads() == (REFERENCE,)
     assert method.fingerprint()["weights_sha256"] == sha256_file(REFERENCE / "model.safetensors")
     assert Matr(MatrConfig()).sandbox_reads() == () and "weights_sha256" not in Matr(MatrConfig()).fingerprint()
+
+
+def test_the_caption_names_the_start_weights_and_how_they_were_used():
+    from types import SimpleNamespace
+
+    from i2pbench.reports.captions import models_text
+
+    config = {"methods": {"matr": {"config": {"preset": "small", "fidelity": "project", "weights": "synth-small", "epochs": 0}},
+                          "hgi2p": {"config": {"preset": "small", "fidelity": "project", "weights": "synth-small", "epochs": 3}}}}  # fmt: skip
+    text = models_text(SimpleNamespace(config=config, methods=["matr", "hgi2p"]))
+    recipe = json.loads((weights_folder("synth-small") / "recipe.json").read_text())
+    assert f"matr from weights synth-small (matr pre-trained on {recipe['samples']} samples of 20 procedural rooms" in text
+    assert "seed 1000, 6 epochs" in text and "used as they are" in text
+    assert "hgi2p from weights synth-small" in text and "fine-tuned 3 epochs on the cell's train split" in text

@@ -63,6 +63,21 @@ def weights_file(name: str) -> Path:
     return Path(name).expanduser() if is_checkpoint_file(name) else weights_folder(name) / MODEL_FILE
 
 
+def describe_weights(name: str) -> str:
+    """One line on what `weights` are and how they were made (their recipe.json), for captions."""
+    if is_checkpoint_file(name):
+        return f"the official 2D3D-MATR checkpoint {Path(name).name}"
+    try:
+        recipe = json.loads((weights_folder(name) / "recipe.json").read_text())
+    except (ConfigError, OSError):
+        return f"weights {name} (no recipe found)"
+    corpus = recipe["corpus"]
+    return (
+        f"weights {recipe['name']} ({recipe['method']} pre-trained on {recipe['samples']} samples of {corpus['scenes']} procedural rooms, "
+        f"`i2pbench synth` seed {corpus['seed']}, {recipe['epochs']} epochs; methods/matr/weights/{recipe['name']}/RECIPE.md)"
+    )
+
+
 def recorded_config(folder: Path) -> dict[str, Any]:
     """The config mapping a weights folder was trained with."""
     return json.loads((folder / CONFIG_FILE).read_text())["config"]
