@@ -17,12 +17,12 @@ Subcommands (each case in its own spawned process, medians over the repeats afte
 - `edges`: hgi2p's tiny preset trained for `--epochs` on MATR's reference room (slic segments); on the
   held-out sequences at a 5 deg / 10 cm prior: the edge precision of the predicted edges, of the best
   predicted edge of each 2D segment, of the prior mask alone and of the nearest projected 3D centre of each
-  2D segment (geometry alone), with edges per sample and the IR; `--edge-loss-on prior` trains the edge
-  loss on every masked entry.
+  2D segment (geometry alone), with edges per sample and the IR; `--set KEY=JSON` changes a config field
+  (e.g. `edge_loss='"paper"'`, `mp_paths='["E1"]'`).
 
 Run: .venv/bin/python bench/bench_hgi2p.py latency|he|mp [--device cpu] [--threads 1]
      .venv/bin/python bench/bench_hgi2p.py demo /tmp/hg-demo/run
-     .venv/bin/python bench/bench_hgi2p.py edges --epochs 60 [--edge-loss-on prior]
+     .venv/bin/python bench/bench_hgi2p.py edges --epochs 60 [--set edge_loss='"paper"']
 Prints tables, asserts nothing.
 """
 
@@ -43,6 +43,7 @@ MATR_STAGES = ("preprocess", "backbones", "coarse_matching", "fine_matching")
 GRAPH_STAGES = ("mp_mining", "he_adapting", "hc_pruning")
 CASES = [("tiny", 160, 120, 6000), ("tiny", 640, 480, 30000)]
 PAPER_CASE = ("paper", 640, 480, 30000)
+SWEEP = (0.02, 0.05, 0.1, 0.2)  # edges: raw E^ thresholds also scored (those under the config's edge_threshold are not predicted)
 
 
 def make_data(root: Path, width: int, height: int, points: int) -> Path:
@@ -315,14 +316,14 @@ def edges(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         data = make_reference_data(Path(tmp) / "reference", segmenter="slic")
         train, test = list(SampleReader(data, splits=["train"])), list(SampleReader(data, splits=["test"]))
-        values = {"epochs": args.epochs, "prior_noise_deg": 5.0, "prior_noise_m": 0.1, "val_max_samples": 1, "edge_loss_on": args.edge_loss_on}
+        values = {"epochs": args.epochs, "prior_noise_deg": 5.0, "prior_noise_m": 0.1, "val_max_samples": 1, **dict(args.set)}
         cfg = from_mapping(HgI2PConfig, values, "bench")
         method = HgI2P(cfg)
         start = time.perf_counter()
         method.fit(train, FitConfig(protocol="bench", cell="hgi2p"), Path(tmp) / "model")
         seconds = time.perf_counter() - start
         found: dict[str, list[tuple[float, int]]] = {
-            "predicted edges (row share of E^ >= edge_threshold)": [], "every pair in the prior mask (base rate)": [],
+            "predicted edges (E^ >= edge_threshold)": [], "every pair in the prior mask (base rate)": [],
             "the best predicted edge of each 2D segment": [], "the nearest projected 3D centre of each 2D segment (geometry alone)": [],
         }  # fmt: skip
         irs = []
@@ -333,9 +334,18 @@ def edges(args: argparse.Namespace) -> None:
             masked = mask_edges(masked_regions(s, prior, cfg))
             for name, chosen in zip(found, (p.edges, masked, best_per_segment(p.edges), best_per_segment(masked))):
                 found[name].append((edge_precision(chosen, s.edges), len(chosen)))
-    print(f"hgi2p tiny, edge_loss_on {args.edge_loss_on}, {args.epochs} epochs on {len(train)} training samples ({seconds:.0f} s); {len(test)} held-out samples at 5 deg / 10 cm; IR (5 cm) {np.mean(irs):.3f}")
+            for t in SWEEP:
+                chosen = p.edges[p.edges["iou"] >= t]
+                found.setdefault(f"predicted edges at E^ >= {t}", []).append((edge_precision(chosen, s.edges), len(chosen)))
+    print(f"hgi2p tiny, {dict(args.set) or 'defaults'}, {args.epochs} epochs on {len(train)} training samples ({seconds:.0f} s); {len(test)} held-out samples at 5 deg / 10 cm; IR (5 cm) {np.mean(irs):.3f}")
     rows = [[name, np.nanmean([v for v, _ in values]), np.mean([n for _, n in values])] for name, values in found.items()]
     print(tabulate(rows, ["edges", "edge precision", "edges per sample"], floatfmt=".3f"))
+
+
+def setting(text: str) -> tuple[str, object]:
+    """KEY=JSON -> (key, value) for `--set`."""
+    key, _, value = text.partition("=")
+    return key, json.loads(value)
 
 
 def main() -> None:
@@ -347,7 +357,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
     parser.add_argument("--paper", action="store_true", help="latency: also the paper preset (meant for a GPU)")
     parser.add_argument("--epochs", type=int, default=60, help="edges: training epochs")
-    parser.add_argument("--edge-loss-on", default="edges", choices=("edges", "prior"), help="edges: the edge loss's entries (HgI2PConfig.edge_loss_on)")
+    parser.add_argument("--set", action="append", type=setting, default=[], metavar="KEY=JSON", help="edges: an HgI2PConfig field, e.g. edge_loss='\"paper\"' (repeatable)")
     args = parser.parse_args()
     {"latency": latency, "he": he, "mp": mp, "demo": demo, "edges": edges}[args.what](args)
 

@@ -49,6 +49,19 @@ def test_ablation_variants_share_one_model_where_only_inference_differs():
         assert full.config["prior_noise_deg"] == protocol.prior.rotation_deg and full.config["prior_noise_m"] == protocol.prior.translation_m
 
 
+def test_table_11_sweeps_delta_rej_with_criterion_one_alone():
+    """Table 11's rows as the paper ran them: criterion I alone (its 15 px value is Table 9's criterion-I
+    RR), pruning on, one trained model with hgi2p; only delta_rej differs from hgi2p-crit1."""
+    configs = {s.label: s.config for s in resolve_methods(_labels(), ABLATION, {})}
+    sweep = {label: configs[label] for label in ("hgi2p-crit1", "hgi2p-d5", "hgi2p-d10", "hgi2p-d20", "hgi2p-d25")}
+    assert [c["delta_rej"] for c in sweep.values()] == [15.0, 5.0, 10.0, 20.0, 25.0]
+    for label, config in sweep.items():
+        setup = {key: value(config) for key, (_, value) in PAPER_SETUP.items()}
+        assert (setup["criterion_I"], setup["criterion_II"]) == (True, False), label
+        assert {k for k in config if config[k] != configs["hgi2p-crit1"][k]} <= {"delta_rej"}, label
+    assert configs["hgi2p"]["criterion_2"] is True  # the full model keeps both criteria (Table 9's last row)
+
+
 def test_every_printed_ablation_setup_has_a_variant():
     """Each printed row of Tables 7-9 and 11-13 is realised by a row of the protocol (its config read
     through PAPER_SETUP); a row the printed one `matches` realises it."""
@@ -138,7 +151,8 @@ def test_sweep_tables_take_each_column_from_its_variant(ablation_run):
     delta = tables["paper_tab_supp_ab_1"]
     [rr_block] = delta.blocks  # RR only
     assert [c.label for c in rr_block.columns] == ["5", "10", "15", "20", "25"] and rr_block.rows[0].values == pytest.approx([1.0] * 5)
-    assert "15: hgi2p;" in delta.caption and "5: hgi2p-d5" in delta.caption  # delta_rej on the full model
+    assert "15: hgi2p-crit1;" in delta.caption and "5: hgi2p-d5" in delta.caption  # delta_rej with criterion I alone
+    assert rr_block.rows[0].values[2] == pytest.approx(1.0) and "hgi2p;" not in delta.caption
     lam = tables["paper_tab_supp_ab_3"]
     assert "0.064: hgi2p-noprune" in lam.caption and "0.032: hgi2p-l032" in lam.caption
 

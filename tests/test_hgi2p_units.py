@@ -20,7 +20,7 @@ from i2pbench.methods.hgi2p.config import HgI2PConfig
 from i2pbench.methods.hgi2p.edges import predicted_edges
 from i2pbench.metrics import edge_precision
 from i2pbench.methods.hgi2p.graph import Affinities, affinities, region_means, vertex_features
-from i2pbench.methods.hgi2p.he_adapting import HEAdapting, RegionSelfAttention, edge_means
+from i2pbench.methods.hgi2p.he_adapting import HEAdapting, RegionSelfAttention
 from i2pbench.methods.hgi2p.losses import edge_loss
 from i2pbench.methods.hgi2p.mp_mining import MPMining, normalise_rows, path_maps
 from i2pbench.methods.hgi2p.pruning import consistency_scores, prune
@@ -57,7 +57,7 @@ def test_training_key_ignores_exactly_the_inference_only_fields():
     assert ours <= inference and not inference & set(training_key_fields(base))
     noprune = dataclasses.replace(base, pruning=False, criterion_2=False, delta_rej=5.0, tau_rej="fixed", segmenter="")
     assert training_key(noprune) == training_key(base)
-    for change in ({"beta": 0.2}, {"mp_paths": ("E1",)}, {"lambda1": 0.032}, {"region_feature": "centre"}, {"tau_2d": 32.0}, {"mp_attention": "axial"}):
+    for change in ({"beta": 0.2}, {"mp_paths": ("E1",)}, {"lambda1": 0.032}, {"region_feature": "centre"}, {"tau_2d": 32.0}, {"mp_attention": "full"}, {"edge_loss": "paper"}):
         assert training_key(dataclasses.replace(base, **change)) != training_key(base), change
 
 
@@ -186,18 +186,36 @@ def test_batched_region_attention_equals_the_per_region_loop():
     assert torch.allclose(layer(feats, region, messages), looped, atol=1e-6)
 
 
-def test_messages_use_the_edge_weighted_means_and_beta_mixes():
+def test_eq6_messages_come_from_each_regions_own_links():
+    torch.manual_seed(0)
+    edges = normalise_rows(torch.tensor([[0.6, 0.4, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.6, 0.4, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]))
+    v2d, v3d = F.normalize(torch.randn(4, 8), dim=1), F.normalize(torch.randn(4, 8), dim=1)
+    he = HEAdapting(8, beta=0.1, budget=1 << 22)
+    m2d, m3d = he.messages(v2d, v3d, edges)
+    assert m2d.shape == (4, 8) and m3d.shape == (4, 8)
+    assert not torch.allclose(m2d[0], m2d[1], atol=1e-3)  # different links, different messages
+    assert torch.equal(m2d[3], torch.zeros(8)) and torch.equal(m3d[3], torch.zeros(8))  # no link: no message
+    # region 1's only link is 3D region 2: its message is that region's value, whatever its query
+    assert torch.allclose(m2d[1], he.w_points(v3d[2]), atol=1e-6)
+    # a flat attention (zero queries) gives the E^-weighted mean of the linked values, W g^P_i (Eq. 6)
+    with torch.no_grad():
+        he.w_image.weight.zero_()
+    flat, _ = he.messages(v2d, v3d, edges)
+    assert torch.allclose(flat[0], he.w_points(0.6 * v3d[0] + 0.4 * v3d[1]), atol=1e-6)
+    assert torch.allclose(flat[0], flat[2]) and not torch.allclose(flat[0], flat[1], atol=1e-3)  # same links, same message
+    # a message moves only with its own links: changing region 1's row leaves region 0's message as it was
+    other = edges.clone()
+    other[1] = torch.tensor([0.0, 0.5, 0.0, 0.5])
+    moved, _ = he.messages(v2d, v3d, other)
+    assert torch.allclose(moved[0], flat[0]) and not torch.allclose(moved[1], flat[1], atol=1e-3)
+
+
+def test_beta_zero_keeps_the_features():
     torch.manual_seed(0)
     edges = normalise_rows(torch.rand(3, 4) * (torch.rand(3, 4) > 0.3))
-    v3d = torch.randn(4, 8)
-    assert torch.allclose(edge_means(edges, v3d)[0], (edges[0, :, None] * v3d).sum(0) / edges[0].sum())
-    he = HEAdapting(8, beta=0.1, budget=1 << 22)
-    v2d = torch.randn(3, 8)
-    m2d, m3d = he.messages(v2d, v3d, edges)
-    assert m2d.shape == (3, 8) and m3d.shape == (4, 8)
+    v2d, v3d = torch.randn(3, 8), torch.randn(4, 8)
     pixels, region = torch.randn(20, 8), torch.arange(20) % 3
     zero = HEAdapting(8, beta=0.0, budget=1 << 22)
-    zero.load_state_dict(he.state_dict())
     out0, _ = zero(pixels, region, torch.randn(9, 8), torch.arange(9) % 4, v2d, v3d, edges)
     assert torch.equal(out0, pixels)  # beta = 0: the features stay the features
 
@@ -276,8 +294,8 @@ def test_edge_loss_on_the_gt_edges_or_the_whole_prior_mask():
     predicted = torch.tensor([[0.5, 0.2], [0.0, 0.9]])
     target = torch.tensor([[0.4, 0.0], [0.3, 0.6]])
     prior = torch.tensor([[1.0, 1.0], [0.0, 1.0]])
-    assert float(edge_loss(predicted, target, prior, "edges")) == pytest.approx(0.1**2 + 0.3**2)  # (1, 0) lies outside the prior
-    assert float(edge_loss(predicted, target, prior, "prior")) == pytest.approx(0.1**2 + 0.2**2 + 0.3**2)
+    assert float(edge_loss(predicted, target, prior, "paper")) == pytest.approx(0.1**2 + 0.3**2)  # (1, 0) lies outside the prior
+    assert float(edge_loss(predicted, target, prior, "masked")) == pytest.approx(0.1**2 + 0.2**2 + 0.3**2)  # the masked non-edge too
 
 
 def test_predicted_edges_and_their_precision():

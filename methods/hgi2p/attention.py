@@ -43,6 +43,8 @@ class MultiHeadAttention(nn.Module):
         *lead, n, d = x.shape
         return x.view(*lead, n, self.heads, d // self.heads).transpose(-3, -2)  # (..., heads, n, d/heads)
 
-    def forward(self, x: Tensor, m: Tensor) -> Tensor:
-        att = chunked_attention(self._split(self.q(x)), self._split(self.k(m)), self._split(self.v(m)), self.budget)
+    def forward(self, x: Tensor, m: Tensor, key_mask: Tensor | None = None) -> Tensor:
+        """`key_mask` (..., Lm) True for the memory tokens that take part (at least one per row)."""
+        heads = None if key_mask is None else key_mask[..., None, :].expand(*key_mask.shape[:-1], self.heads, key_mask.shape[-1])
+        att = chunked_attention(self._split(self.q(x)), self._split(self.k(m)), self._split(self.v(m)), self.budget, heads)
         return self.out(att.transpose(-3, -2).reshape(x.shape))

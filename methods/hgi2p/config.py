@@ -47,17 +47,17 @@ class HgI2PConfig(MatrConfig):
     mp_paths: tuple[str, ...] = ("E1", "E2", "E3")  # the pair features (PATHS), in order
     mp_dim: int = 32  # pair token size
     mp_heads: int = 4
-    mp_attention: Literal["full", "axial"] = "full"  # over all M*N pair tokens, or along rows then columns
+    mp_attention: Literal["full", "axial"] = "axial"  # along each row then each column (pairs of a row / column compete), or over all M*N pair tokens
     attention_chunk: int = 1 << 22  # most attention scores computed at once (queries are chunked to fit)
     # HE-adapting
     beta: float = 0.1  # G = (1 - beta) F + beta * attention
     he_pixels: Literal["matched", "all"] = "matched"  # pixels refined: those fine matching reads (every patch_stride-th), or all
     # loss
     lambda1: float = 0.064
-    edge_loss_on: Literal["edges", "prior"] = "edges"  # entries of the edge loss: the GT edges (paper) or all inside the prior mask
+    edge_loss: Literal["masked", "paper"] = "masked"  # entries of the edge loss: every pair inside the prior mask, non-edges included, or the GT edges only (paper)
     # inference only: the query image's segmentation, the predicted edges, HC-pruning
     segmenter: str = _inference("slic")  # 2D segmenter run on the test image at predict time ("" = use the view's seg2d)
-    edge_threshold: float = _inference(0.1)  # predicted edge: row-normalised E^ at least this (also HC-pruning's links)
+    edge_threshold: float = _inference(0.05)  # predicted edge: raw E^ (the predicted IoU) at least this (also HC-pruning's links)
     pruning: bool = _inference(True)  # HC-pruning at all (False = the paper's dagger row)
     criterion_1: bool = _inference(True)  # inside an edge-linked region pair and reprojection <= delta_rej
     criterion_2: bool = _inference(True)  # graph-consistency score passes tau_rej
@@ -65,7 +65,7 @@ class HgI2PConfig(MatrConfig):
     tau_rej: Literal["top-k", "fixed"] = _inference("top-k")
     tau_rej_keep: float = _inference(0.85)  # top-k: the share of correspondences kept by criterion II
     tau_rej_fixed: float = _inference(0.98)  # fixed: the cosine threshold of criterion II
-    pnp_solver: Literal["p3p", "usac"] = _inference("p3p")  # region pose: P3P RANSAC (the demo's) or OpenCV's USAC (MAGSAC++)
+    pnp_solver: Literal["usac", "p3p"] = _inference("usac")  # region pose: OpenCV's USAC (MAGSAC++) or P3P RANSAC (the demo's, slower)
     pnp_iterations: int = _inference(5000)  # PnP-RANSAC on region centres (the demo's P3P, 5000, 5 px)
     pnp_reprojection_px: float = _inference(5.0)
     fallback_rotation_deg: float = _inference(20.0)  # a region pose farther from the prior is replaced by the prior

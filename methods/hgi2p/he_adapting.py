@@ -1,9 +1,10 @@
 """HE-adapting: fine features refined by messages along the heterogeneous edges (Sec. 4.3, Eqs. 6-9).
 
-Step 1, messages: g^P_i = sum_j E^_ij f^P_j / sum_j E^_ij (the edge-weighted mean of the 3D vertex
-features linked to 2D region i) and g^I_j likewise; m^I = Attention(f^I W^I_v, g^P W^P_v, g^P W^P_v),
-the M region queries attending over the M edge-weighted means (one key per region would make the
-attention the identity), m^P likewise with the roles swapped.
+Step 1, messages (Eq. 6): region i's message m^I_i = Attention(f^I_i W^I_v, f^P W^P_v, f^P W^P_v)
+over its own linked 3D regions only, each key weighted by i's row of E^: softmax_j(q_i k_j / sqrt(c) +
+log E^_ij) with E^_ij = 0 excluded, so at a flat attention it is W^P_v g^P_i, the E^-weighted mean of
+i's linked 3D vertex features (the paper's one-key reading), and learnt attention re-weights the links;
+a region without links gets a zero message. m^P_j likewise over j's column of E^.
 Step 2, interaction: inside each region, the tokens H = [F, m] (a pixel's or point's feature and its
 region's message, 2c wide) go through single-head self-attention with W^Q, W^K, W^V in R^{2c x c};
 G = (1 - beta) F + beta * Attention. Pixels and points outside every region keep F.
@@ -24,10 +25,15 @@ from torch import Tensor, nn
 from .attention import chunked_attention
 
 
-def edge_means(edges: Tensor, vertices: Tensor) -> Tensor:
-    """(R, C): per row of `edges` (R, S) the edge-weighted mean of `vertices` (S, C) (zero for a row
-    without edges)."""
-    return edges @ vertices / edges.sum(1, keepdim=True).clamp(min=1e-8)
+def linked_attention(queries: Tensor, keys: Tensor, edges: Tensor) -> Tensor:
+    """(R, C): per row r of `edges` (R, S) the attention of queries[r] over the keys (S, C) (keys are the
+    values) with the logits biased by log edges[r] (zero entries take no part); zero for a row without
+    edges."""
+    linked = edges > 0
+    has = linked.any(1, keepdim=True)
+    bias = torch.where(linked, edges.clamp(min=1e-12).log(), torch.where(has, -torch.inf, 0.0))
+    out = F.scaled_dot_product_attention(queries[None, None], keys[None, None], keys[None, None], attn_mask=bias[None, None])[0, 0]
+    return out * has
 
 
 def by_region(region: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -97,11 +103,10 @@ class HEAdapting(nn.Module):
         self.points = RegionSelfAttention(dim, beta, budget)
 
     def messages(self, v2d: Tensor, v3d: Tensor, edges: Tensor) -> tuple[Tensor, Tensor]:
-        """(m^I (M, c), m^P (N, c)) from the vertex features and the row-normalised E^ (M, N)."""
-        g3d, g2d = edge_means(edges, v3d), edge_means(edges.t(), v2d)  # g^P_i, g^I_j
-        m2d = F.scaled_dot_product_attention(self.w_image(v2d)[None], self.w_points(g3d)[None], self.w_points(g3d)[None])[0]
-        m3d = F.scaled_dot_product_attention(self.w_points(v3d)[None], self.w_image(g2d)[None], self.w_image(g2d)[None])[0]
-        return m2d, m3d
+        """(m^I (M, c), m^P (N, c)) from the vertex features and the row-normalised E^ (M, N): each
+        region's message from its own linked regions (module docstring)."""
+        image, points = self.w_image(v2d), self.w_points(v3d)
+        return linked_attention(image, points, edges), linked_attention(points, image, edges.t())
 
     def forward(self, pixels: Tensor, pixel_region: Tensor, points: Tensor, point_region: Tensor, v2d: Tensor, v3d: Tensor, edges: Tensor) -> tuple[Tensor, Tensor]:
         """Adapted (pixels, points) features; `pixel_region` -1 for pixels not refined."""

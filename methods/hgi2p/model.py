@@ -4,15 +4,18 @@ with the heterogeneous graph between coarse and fine matching.
 The graph works on MATR's L2-normalised fine features: vertex features pooled over the regions
 (`graph.py`), MP-mining (`mp_mining.py`) predicts E^, HE-adapting (`he_adapting.py`) refines the fine
 pixel and point features along the row-normalised E^, and MATR's fine matching (and, in training,
-its fine loss) runs on the refined, re-normalised features. Coarse matching is MATR's, unchanged. At
+its fine loss) runs on the refined, re-normalised features. The fine loss reads only the GT matches
+whose pixel HE-adapting refined (`he_pixels`), the pixels fine matching reads at inference, so training
+and inference compare the same refined features. Coarse matching is MATR's, unchanged. At
 inference this is the `refine_fine` hook of `MatrModel.match`, timed as `mp_mining` (region pooling,
-affinities, MP-mining) and `he_adapting`; E^ comes back in `Matches.extras["edges"]`. The state dict
+affinities, MP-mining) and `he_adapting`; the raw E^ (the predicted IoU) comes back in
+`Matches.extras["edges"]`. The state dict
 holds MATR's keys unchanged, so a trained `matr` model can start an `hgi2p` training.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -78,20 +81,29 @@ class HgI2PModel(MatrModel):
         pixels, points = self.adapt(f.pixels, f.points, v2d, v3d, normalise_rows(raw), batch)
         return HgFeatures(f.patches, f.nodes, pixels, points, raw)
 
+    def correspondence_losses(self, f: Features, batch: HgBatch) -> tuple[Tensor, Tensor]:
+        """MATR's (coarse, fine) circle losses, the fine one on the GT matches whose pixel is refined."""
+        refined = self.he_pixel_ok[batch.fine_pixels]
+        if refined.all():
+            return super().correspondence_losses(f, batch)
+        rows = torch.nonzero(refined).squeeze(1)
+        fine = {"fine_pixels": batch.fine_pixels[rows], "fine_points": batch.fine_points[rows]}
+        fine |= {k: getattr(batch, k)[rows][:, rows] for k in ("fine_dist_3d", "fine_dist_2d")}
+        return super().correspondence_losses(f, replace(batch, **fine))
+
     def losses(self, batch: HgBatch) -> dict[str, Tensor]:
         """MATR's circle losses (`corr` = coarse + fine) on the refined features, the edge term, and
         `loss` = corr + lambda1 * edge."""
         f = self(batch)
         coarse, fine = self.correspondence_losses(f, batch)
-        edge = edge_loss(f.edges, batch.edge_target, batch.prior_mask, self.config.edge_loss_on)
+        edge = edge_loss(f.edges, batch.edge_target, batch.prior_mask, self.config.edge_loss)
         corr = coarse + fine
         return {"loss": corr + self.config.lambda1 * edge, "corr": corr, "coarse": coarse, "fine": fine, "edge": edge}
 
     def refine_fine(self, pixels: Tensor, points: Tensor, batch: HgBatch, clock: StageClock) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         with clock("mp_mining"):
             v2d, v3d, raw = self.mine_edges(pixels, points, batch)
-            edges = normalise_rows(raw)
         with clock("he_adapting"):
-            pixels, points = self.adapt(pixels, points, v2d, v3d, edges, batch)
-        return pixels, points, {"edges": edges}
+            pixels, points = self.adapt(pixels, points, v2d, v3d, normalise_rows(raw), batch)
+        return pixels, points, {"edges": raw}
 

@@ -11,8 +11,12 @@ LayerNorm); Linear(dim -> 1) and a sigmoid give E^ in (0, 1), the predicted IoU 
 Attention over the M*N tokens, `attention`:
 - "full": every token attends to every token (the paper and the demo), `scaled_dot_product_attention`
   with the queries chunked so that at most `budget` scores exist at once (exact);
-- "axial": along each row (the N tokens of a 2D region) and then along each column (the M tokens of a
-  3D region), M*N*(M+N) scores instead of (M*N)^2.
+- "axial" (the default): along each row (the N tokens of a 2D region) and then along each column (the
+  M tokens of a 3D region), keys restricted to the pairs inside the prior mask (a row or column without
+  one attends to all), M*N*(M+N) scores instead of (M*N)^2. Each token then holds its own path values
+  and those of its row's and its column's candidates: the pairs of one 2D region can be ranked against
+  each other, which the full attention without row / column identity cannot do (every token gets the
+  same context).
 """
 
 from __future__ import annotations
@@ -53,6 +57,13 @@ def path_maps(graph: Affinities, paths: Sequence[str]) -> Tensor:
     return torch.stack(maps)
 
 
+def candidates(mask: Tensor) -> Tensor:
+    """(R, S) bool: the keys each row of the axial attention reads, its pairs inside the prior mask (all
+    of them for a row without any)."""
+    inside = mask > 0
+    return inside | ~inside.any(1, keepdim=True)
+
+
 class MPMining(nn.Module):
     """Path maps -> pair tokens -> attention -> E^ (module docstring)."""
 
@@ -74,7 +85,8 @@ class MPMining(nn.Module):
                 flat = tokens.reshape(1, m * n, -1)
                 tokens = self.norms[0](flat + self.layers[0](flat, flat)).reshape(m, n, -1)
             else:
-                tokens = self.norms[0](tokens + self.layers[0](tokens, tokens))  # along rows: batch M, length N
-                cols = tokens.transpose(0, 1)
-                tokens = self.norms[1](cols + self.layers[1](cols, cols)).transpose(0, 1)  # along columns
+                rows, cols = candidates(mask), candidates(mask.t())
+                tokens = self.norms[0](tokens + self.layers[0](tokens, tokens, rows))  # along rows: batch M, length N
+                across = tokens.transpose(0, 1)
+                tokens = self.norms[1](across + self.layers[1](across, across, cols)).transpose(0, 1)  # along columns
         return torch.sigmoid(self.head(tokens)[..., 0]) * mask

@@ -1,12 +1,16 @@
 """HC-pruning (Sec. 4.4 and Appendix B; no learning): correspondences kept by graph-aware projection
 consistency.
 
-1. Region pose T~: PnP-RANSAC (`pnp_solver`: P3P as the demo, or OpenCV's USAC; `pnp_iterations`,
-   `pnp_reprojection_px`, seeded) on the centres of the edge-linked region pairs, linked = row-normalised E^ >= `edge_threshold`. It falls back to the
-   prior when there are fewer than 4 links, RANSAC fails, or T~ is farther from the prior than
-   `fallback_rotation_deg` / `fallback_translation_m` (the demo's rule).
+1. Region pose T~: PnP-RANSAC (`pnp_solver`: OpenCV's USAC, or P3P as the demo; `pnp_iterations`,
+   `pnp_reprojection_px`, seeded) on the centres of the edge-linked region pairs, linked = raw E^ >=
+   `edge_threshold` (the predicted edges). No T~ is formed when there are fewer than 4 links, RANSAC
+   fails, or T~ is farther from the prior than `fallback_rotation_deg` / `fallback_translation_m` (the
+   demo's rule); criterion II then projects with the prior.
 2. Criterion I: the pixel's 2D region and the point's 3D region are linked AND the reprojection error
-   under T~ is at most `delta_rej`.
+   under T~ is at most `delta_rej`. Without T~ the reprojection test is dropped (it would test against
+   the prior, as far off as the prior's noise, 10 deg in ablation-office, while delta_rej is meant for a
+   pose fitted to the links), so criterion I keeps the linked correspondences; with no link at all it
+   takes no part in the union (keeping nothing would leave the runner no pose).
 3. Criterion II: s = (p - p_1, ..., p - p_M) and t = (pi(P|T~) - q_1, ..., pi(P|T~) - q_M) with
    q = E^ pi(centres_3d | T~) (the E^-weighted projected 3D centres of each 2D region; regions whose
    row of E^ is empty and 3D centres behind the camera take no part); the score is cos(s, t) and
@@ -30,7 +34,8 @@ from .config import HgI2PConfig
 
 @dataclass
 class Pruned:
-    """The kept mask, each criterion's verdict, the pose T~ and whether it is the prior (fallback)."""
+    """The kept mask, each criterion's verdict, the pose T~ and whether it is the prior (fallback: no
+    T~ could be formed)."""
 
     keep: np.ndarray
     criterion_1: np.ndarray
@@ -86,9 +91,9 @@ def prune(
     seed: int,
 ) -> Pruned:
     """HC-pruning of C correspondences (stored pixels (C, 2), points (C, 3) in the frame `prior` maps,
-    their compact 2D / 3D regions (-1 = none)) with the row-normalised E^ (M, N) (module docstring)."""
+    their compact 2D / 3D regions (-1 = none)) with the raw E^ (M, N) (module docstring)."""
     n = len(pixels)
-    links = edges >= max(config.edge_threshold, 1e-12)
+    links = (edges >= config.edge_threshold) & (edges > 0)
     pose, fallback = region_pose(links, centres_2d, centres_3d, K, prior, config, seed)
     projected, _ = project(transform(pose, points.astype(np.float64)), K)
     with np.errstate(invalid="ignore"):
@@ -96,7 +101,7 @@ def prune(
     inside = (pixel_regions >= 0) & (point_regions >= 0)
     linked = np.zeros(n, bool)
     linked[inside] = links[pixel_regions[inside], point_regions[inside]]
-    first = linked & (error <= config.delta_rej)
+    first = linked if fallback else linked & (error <= config.delta_rej)
     centres_uv, z = project(transform(pose, centres_3d), K)
     scores = consistency_scores(pixels.astype(np.float64), projected, edges, centres_2d.astype(np.float64), centres_uv, z > 0)
     if config.tau_rej == "top-k":
@@ -104,6 +109,6 @@ def prune(
         second[np.argsort(-scores, kind="stable")[: math.ceil(config.tau_rej_keep * n)]] = True
     else:
         second = scores >= config.tau_rej_fixed
-    used = [c for c, on in ((first, config.criterion_1), (second, config.criterion_2)) if on]
+    used = [c for c, on in ((first, config.criterion_1 and links.any()), (second, config.criterion_2)) if on]
     keep = np.logical_or.reduce(used) if used else np.ones(n, bool)
     return Pruned(keep, first, second, pose, fallback)
