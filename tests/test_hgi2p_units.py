@@ -159,6 +159,54 @@ def test_mp_mining_masks_chunks_exactly_and_switches_paths():
     assert torch.equal(axial(other, mask), axial(g, mask)) and not torch.allclose(full(other, mask), edges)
 
 
+def _matching_case(gen: torch.Generator, m: int = 6) -> tuple[Affinities, torch.Tensor, torch.Tensor]:
+    """m 2D and m 3D regions, 3D region j a noisy copy of 2D region perm[j] (the one GT edge of that row,
+    IoU 0.4); the prior mask keeps it and two non-edges in every row."""
+    v2d = F.normalize(torch.randn(m, 16, generator=gen), dim=1)
+    perm = torch.randperm(m, generator=gen)
+    v3d = F.normalize(v2d[perm] + 0.6 * torch.randn(m, 16, generator=gen), dim=1)
+    target = torch.zeros(m, m)
+    target[perm, torch.arange(m)] = 0.4
+    mask = (target > 0).float()
+    for i in range(m):
+        mask[i, [j for j in torch.randperm(m, generator=gen).tolist() if target[i, j] == 0][:2]] = 1
+    return affinities(v2d, v3d, None, None, mask, 1.6, 0.016, positions=False), mask, target
+
+
+def _trained_ranking(loss: str) -> tuple[float, float]:
+    """MP-mining (axial) trained on the edge loss `loss` for 150 random matching cases; on 20 new ones:
+    (the share of rows whose highest masked E^ is the GT edge, the precision of E^ >= edge_threshold)."""
+    torch.manual_seed(0)
+    mining = MPMining(("E1", "E2", "E3"), 16, 4, "axial", 1 << 22)
+    optimiser = torch.optim.Adam(mining.parameters(), lr=3e-3)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(150):
+        g, mask, target = _matching_case(gen)
+        optimiser.zero_grad()
+        edge_loss(mining(g, mask), target, mask, loss).backward()
+        optimiser.step()
+    gen, top, precision = torch.Generator().manual_seed(99), [], []
+    threshold = HgI2PConfig().edge_threshold
+    with torch.no_grad():
+        for _ in range(20):
+            g, mask, target = _matching_case(gen)
+            edges = mining(g, mask)
+            top.append(float((edges.masked_fill(mask == 0, -1).argmax(1) == target.argmax(1)).float().mean()))
+            predicted = edges >= threshold
+            precision.append(float((predicted & (target > 0)).sum() / predicted.sum().clamp(min=1)))
+    return float(np.mean(top)), float(np.mean(precision))
+
+
+def test_trained_mp_mining_ranks_the_pairs_of_a_row_apart(one_torch_thread):
+    """One GT edge and two masked non-edges per row (base rate 1/3): with the masked edge loss the
+    trained MP-mining puts the edge first in most rows and its predicted edges beat the base rate; the
+    paper's positives-only loss never asks a non-edge to be low, so every masked pair stays an edge."""
+    top, precision = _trained_ranking("masked")
+    assert top > 0.7 and precision > 1 / 3 + 0.2
+    top_paper, precision_paper = _trained_ranking("paper")
+    assert precision_paper == pytest.approx(1 / 3) and top_paper < top
+
+
 def test_chunked_attention_equals_one_call():
     torch.manual_seed(0)
     q, k, v = torch.randn(2, 3, 50, 8), torch.randn(2, 3, 40, 8), torch.randn(2, 3, 40, 8)
@@ -273,6 +321,19 @@ def test_hc_pruning_thresholds_and_the_fallback():
     strict = dataclasses.replace(config, fallback_translation_m=0.05)
     out = prune(pixels, points, px_region, pt_region, edges, c2d, c3d, K, far, strict, 0)
     assert out.fallback and np.array_equal(out.pose, far)  # the region pose is 1 m from this prior: the prior is kept
+
+
+def test_criterion_one_without_a_region_pose_keeps_the_linked_pairs():
+    pixels, points, px_region, pt_region, edges, c2d, c3d, T = _scene()
+    config = dataclasses.replace(HgI2PConfig(), criterion_2=False, fallback_translation_m=0.05)
+    far = make_pose(np.eye(3), np.array([0.0, 0.0, 1.0])) @ T  # T~ is 1 m from this prior: no region pose
+    out = prune(pixels, points, px_region, pt_region, edges, c2d, c3d, K, far, config, 0)
+    linked = px_region == pt_region  # the scene's edges link region r to region r
+    assert out.fallback and (out.keep == linked).all() and (~linked).any()  # no reprojection test against the prior
+    with_pose = prune(pixels, points, px_region, pt_region, edges, c2d, c3d, K, T, config, 0)
+    assert not with_pose.fallback and with_pose.keep.sum() < out.keep.sum()  # with T~ the reprojection test applies
+    no_links = prune(pixels, points, px_region, pt_region, edges * 0.01, c2d, c3d, K, far, config, 0)
+    assert no_links.fallback and not no_links.criterion_1.any() and no_links.keep.all()  # E^ under edge_threshold: criterion I takes no part
 
 
 def test_consistency_score_is_the_cosine_of_the_offset_vectors():
