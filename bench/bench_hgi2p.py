@@ -1,8 +1,9 @@
 """Benchmark of the `hgi2p` method against `matr` (untrained weights unless said: the cost does not depend on them).
 
 Subcommands (each case in its own spawned process, medians over the repeats after one warm-up):
-- `latency`: per-stage milliseconds of matr, hgi2p-noprune and hgi2p (HC-pruning's region pose by P3P
-  RANSAC as the demo, or by OpenCV's USAC), with one set of weights, on synthetic rooms with slic segments,
+- `latency`: per-stage milliseconds of matr, hgi2p-noprune and hgi2p (HC-pruning's region pose by OpenCV's
+  USAC, the default, or by P3P RANSAC as the demo; the query's slic at its default working resolution, or
+  at a quarter of the image's size, `segmenter_downscale = 4`), with one set of weights, on synthetic rooms with slic segments,
   for the `tiny` preset at 160x120 / 6e3 points and at 640x480 / 3e4 points, and `--paper` for the paper
   preset at 640x480 / 3e4 points (meant for a GPU); the graph's share: (MP-mining + HE-adapting +
   HC-pruning) / matr's total, with and without the query image's segmentation.
@@ -14,6 +15,12 @@ Subcommands (each case in its own spawned process, medians over the repeats afte
 - `demo RUN`: a finished demo RUN with hgi2p, hgi2p-noprune and matr rows: IR, RR, FMR and edge
   precision from its summary.json side by side, correspondences per sample from its results, and the
   edge precision of the prior mask alone (every masked region pair called an edge: the base rate).
+- `ordering DATA --out RUN [--models STORE] [--heldout SCENES]`: the paper's ordering on the demo
+  protocol (identity-prior, matr, hgi2p, hgi2p-noprune, and the E1 / E1+E2 rows of Table 7) with the
+  store's trained weights (what it lacks is trained, the tiny preset: minutes a model), checked against
+  issue 21 (hgi2p RR >= matr RR + 0.05, noprune >= matr, both above identity-prior, E1-E3 precision >=
+  the prior mask's base rate + 0.05 and above E1-only), and Table 7's layout beside the printed rows;
+  `--heldout` scenes are left out of training and tested on every sample.
 - `edges`: hgi2p's tiny preset trained for `--epochs` on MATR's reference room (slic segments); on the
   held-out sequences at a 5 deg / 10 cm prior: the edge precision of the predicted edges, of the best
   predicted edge of each 2D segment, of the prior mask alone and of the nearest projected 3D centre of each
@@ -22,6 +29,7 @@ Subcommands (each case in its own spawned process, medians over the repeats afte
 
 Run: .venv/bin/python bench/bench_hgi2p.py latency|he|mp [--device cpu] [--threads 1]
      .venv/bin/python bench/bench_hgi2p.py demo /tmp/hg-demo/run
+     .venv/bin/python bench/bench_hgi2p.py ordering /tmp/hg-demo/data --out /tmp/hg-order [--models STORE] [--heldout room02]
      .venv/bin/python bench/bench_hgi2p.py edges --epochs 60 [--set edge_loss='"paper"']
 Prints tables, asserts nothing.
 """
@@ -97,7 +105,8 @@ def latency_case(args: tuple) -> dict:
         "matr": Matr(MatrConfig(preset=preset, fine_threshold=0.0)),
         "hgi2p-noprune": HgI2P(HgI2PConfig(**hg, pruning=False)),
         "hgi2p": HgI2P(HgI2PConfig(**hg)),
-        "hgi2p (usac)": HgI2P(HgI2PConfig(**hg, pnp_solver="usac")),
+        "hgi2p (p3p)": HgI2P(HgI2PConfig(**hg, pnp_solver="p3p")),
+        "hgi2p (slic /4)": HgI2P(HgI2PConfig(**hg, segmenter_downscale=4)),
     }
     torch.manual_seed(0)
     graph = rows["hgi2p"].recipe.model(rows["hgi2p"].config).to(device).eval()
@@ -132,7 +141,7 @@ def latency(args: argparse.Namespace) -> None:
             with context.Pool(1) as pool:
                 r = pool.apply(latency_case, ((preset, data, args.device, args.repeats, args.threads),))
             matr_total = sum(r["matr"].values())
-            for label in ("matr", "hgi2p-noprune", "hgi2p", "hgi2p (usac)"):
+            for label in ("matr", "hgi2p-noprune", "hgi2p", "hgi2p (p3p)", "hgi2p (slic /4)"):
                 st = r[label]
                 own = sum(v for k, v in st.items() if k != "segmentation")
                 graph = sum(st.get(k, 0.0) for k in GRAPH_STAGES)
@@ -256,9 +265,10 @@ def demo(args: argparse.Namespace) -> None:
     print(f"edge precision of every pair the prior mask keeps (what MP-mining selects from): {_mask_precision(run):.3f}")
 
 
-def _mask_precision(run: Path) -> float:
+def _mask_precision(run: Path, scenes: list[str] | None = None, splits: tuple[str, ...] = ("test",)) -> float:
     """The scene-then-mean edge precision of calling every pair in hgi2p's prior mask an edge, at the
-    run's main prior level (the base rate MP-mining's edges are compared with)."""
+    run's main prior level (the base rate MP-mining's edges are compared with), over the `splits` of
+    `scenes` (None = every scene)."""
     from i2pbench.config import from_mapping
     from i2pbench.jobs import prior_for
     from i2pbench.methods.hgi2p import HgI2PConfig
@@ -270,7 +280,9 @@ def _mask_precision(run: Path) -> float:
     cfg = from_mapping(HgI2PConfig, config["run"]["methods"]["hgi2p"]["config"], "hgi2p row")
     protocol = load_protocol(config["run"]["protocol"]["name"])
     per_scene: dict[str, list[float]] = {}
-    for s in SampleReader(config["data"], splits=["test"]):
+    for s in SampleReader(config["data"], splits=list(splits)):
+        if scenes is not None and s.scene not in scenes:
+            continue
         regions = masked_regions(s, prior_for(s, protocol.prior.main, protocol.prior.seed), cfg)
         per_scene.setdefault(s.scene, []).append(edge_precision(mask_edges(regions), s.edges))
     return float(np.mean([np.nanmean(v) for v in per_scene.values()]))
@@ -342,6 +354,82 @@ def edges(args: argparse.Namespace) -> None:
     print(tabulate(rows, ["edges", "edge precision", "edges per sample"], floatfmt=".3f"))
 
 
+ORDERING_ROWS = [  # the rows of `ordering`: (label, method, config over the protocol's [methods.*])
+    ("identity-prior", "identity-prior", {}),
+    ("matr", "matr", {}),
+    ("hgi2p", "hgi2p", {}),
+    ("hgi2p-noprune", "hgi2p", {"pruning": False}),
+    ("hgi2p-e1", "hgi2p", {"pruning": False, "mp_paths": ["E1"]}),
+    ("hgi2p-e12", "hgi2p", {"pruning": False, "mp_paths": ["E1", "E2"]}),
+]
+TABLE_7 = {"hgi2p-e1": ("E1",), "hgi2p-e12": ("E1", "E2"), "hgi2p-noprune": ("E1", "E2", "E3")}
+
+
+def ordering_protocol(heldout: list[str], scenes: list[str]):
+    """The demo protocol; with `heldout` scenes its cell trains on the other scenes' train split and also
+    tests on every sample of the held-out scenes (test label `held-out <scene>`)."""
+    import dataclasses
+
+    from i2pbench.protocol import Cell, Selection, TestSet, load_protocol
+
+    demo = load_protocol("demo")
+    if not heldout:
+        return demo
+    seen = [s for s in scenes if s not in heldout]
+    [cell] = demo.cells
+    tests = [TestSet("7scenes", scene, scene) for scene in seen] + [TestSet("7scenes", s, f"held-out {s}", ["train", "test"]) for s in heldout]
+    return dataclasses.replace(demo, cells=[Cell(cell.name, [Selection("7scenes", seen, ["train"])], tests, cell.label)])
+
+
+def scene_means(results, group: str) -> dict[str, dict[str, float]]:
+    """Per method: IR, RR, FMR and edge precision of the `group` test sets (the scene means, then their
+    mean), at the main prior level."""
+    main = results[(results["prior_level"] == "main") & (results["test"].str.startswith("held-out") == (group == "held-out"))]
+    per_scene = main.groupby(["method", "scene"])[["IR", "RR", "FMR", "edge_precision"]].mean()
+    return per_scene.groupby("method").mean().to_dict("index")
+
+
+def ordering(args: argparse.Namespace) -> None:
+    """The paper's ordering on the demo protocol: RR of identity-prior, matr, hgi2p-noprune and hgi2p (the
+    checks of issue 21), Table 7's layout (E1 / E1+E2 / E1-E3, Precision against the prior mask's base rate),
+    on the demo's test rooms and on held-out rooms; trains what the model store lacks."""
+    import pandas as pd
+
+    from i2pbench.protocol import load_protocol
+    from i2pbench.reader import SampleReader
+    from i2pbench.runner import run_benchmark
+
+    scenes = sorted({s.scene for s in SampleReader(args.run)})
+    heldout = [s for s in args.heldout.split(",") if s]
+    protocol = ordering_protocol(heldout, scenes)
+    rows = [(label, method, config) for label, method, config in ORDERING_ROWS]
+    out = Path(args.out)
+    run_benchmark(protocol, args.run, out, rows, models=args.models, device=args.device)
+    results = pd.read_parquet(out / "results.parquet")
+    seen = [s for s in scenes if s not in heldout]
+    paper = {(tuple(k for k, on in r.switches.items() if on), r.metric): r.values["AVG"] for r in load_protocol("ablation-office").published if r.table.startswith("Table 7")}
+    for group in ("demo", "held-out") if heldout else ("demo",):
+        found = scene_means(results, group)
+        base = _mask_precision(out, heldout, ("train", "test")) if group == "held-out" else _mask_precision(out, seen)
+        print(f"\n{group} rooms: IR, RR, FMR, edge precision (scene means, then the mean); prior mask base rate {base:.3f}")
+        print(tabulate([[label, *(found.get(label, {}).get(k, np.nan) for k in ("IR", "RR", "FMR", "edge_precision"))] for label, _, _ in rows],
+                       ["row", "IR", "RR", "FMR", "edge precision"], floatfmt=".3f"))  # fmt: skip
+        rr = {label: found.get(label, {}).get("RR", np.nan) for label, _, _ in rows}
+        precision = {label: found.get(label, {}).get("edge_precision", np.nan) for label in TABLE_7}
+        checks = {
+            "hgi2p RR >= matr RR + 0.05": rr["hgi2p"] >= rr["matr"] + 0.05,
+            "hgi2p-noprune RR >= matr RR": rr["hgi2p-noprune"] >= rr["matr"],
+            "matr and hgi2p RR > identity-prior RR": min(rr["matr"], rr["hgi2p"]) > rr["identity-prior"],
+            "E1-E3 precision >= base rate + 0.05": precision["hgi2p-noprune"] >= base + 0.05,
+            "E1-E3 precision > E1-only precision": precision["hgi2p-noprune"] > precision["hgi2p-e1"],
+        }
+        print(tabulate([[name, "yes" if ok else "no"] for name, ok in checks.items()], ["issue 21 ordering", "holds"]))
+        table = [[*("✓" if k in paths else "" for k in ("E1", "E2", "E3")), precision[label], found.get(label, {}).get("IR", np.nan), rr[label],
+                  *(paper.get((paths, m), np.nan) for m in ("edge_precision", "IR", "RR"))] for label, paths in TABLE_7.items()]  # fmt: skip
+        print(f"Table 7 layout ({group} rooms, without HC-pruning; printed = the paper's office ablation):")
+        print(tabulate(table, ["E1", "E2", "E3", "Precision", "IR", "RR", "printed Precision", "printed IR", "printed RR"], floatfmt=".3f"))
+
+
 def setting(text: str) -> tuple[str, object]:
     """KEY=JSON -> (key, value) for `--set`."""
     key, _, value = text.partition("=")
@@ -350,8 +438,11 @@ def setting(text: str) -> tuple[str, object]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=("latency", "he", "mp", "demo", "edges"))
-    parser.add_argument("run", nargs="?", help="demo: the RUN folder")
+    parser.add_argument("what", choices=("latency", "he", "mp", "demo", "edges", "ordering"))
+    parser.add_argument("run", nargs="?", help="demo: the RUN folder; ordering: the demo's data root")
+    parser.add_argument("--out", help="ordering: the RUN folder to write (a rerun resumes it)")
+    parser.add_argument("--models", help="ordering: the model store with the trained weights (default OUT/models; what it lacks is trained)")
+    parser.add_argument("--heldout", default="", help="ordering: comma-separated scenes left out of training and tested on every sample")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0 = torch's default)")
@@ -359,7 +450,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=60, help="edges: training epochs")
     parser.add_argument("--set", action="append", type=setting, default=[], metavar="KEY=JSON", help="edges: an HgI2PConfig field, e.g. edge_loss='\"paper\"' (repeatable)")
     args = parser.parse_args()
-    {"latency": latency, "he": he, "mp": mp, "demo": demo, "edges": edges}[args.what](args)
+    {"latency": latency, "he": he, "mp": mp, "demo": demo, "edges": edges, "ordering": ordering}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from i2pbench.methods.hgi2p import HgI2P, HgI2PConfig
 from i2pbench.methods.hgi2p.data import HgTrainingPairs, collate
 from i2pbench.methods.hgi2p.model import HgI2PModel
 from i2pbench.methods.matr.checkpoint import read_log
+from i2pbench.methods.matr.losses import fine_loss
 from i2pbench.methods.matr.reference import make_reference_data
 from i2pbench.metrics import edge_precision
 from i2pbench.predictions import Prediction
@@ -124,7 +125,7 @@ def test_every_stage_has_the_expected_shapes_and_finite_values(batch):
     matches, timings = model.match(b)
     assert {"backbones", "coarse_matching", "mp_mining", "he_adapting", "fine_matching"} <= set(timings)
     edges = matches.extras["edges"]
-    assert edges.shape == (m, n) and torch.allclose(edges.sum(1)[b.prior_mask.sum(1) > 0], torch.ones(int((b.prior_mask.sum(1) > 0).sum())))
+    assert edges.shape == (m, n) and (edges[b.prior_mask == 0] == 0).all() and 0 < float(edges.max()) < 1  # the raw E^, predicted IoUs
 
 
 def test_gradients_reach_mp_mining_and_he_adapting(batch):
@@ -165,12 +166,22 @@ def test_training_switches_change_what_they_should(batch, train_samples):
     wide = _config(**NOISE, tau_2d=48.0)  # a mask wide enough to hold GT zeros
     wb = collate([HgTrainingPairs(train_samples, [0], wide, seed=0)[0]])
     assert ((wb.prior_mask > 0) & (wb.edge_target == 0)).any()
-    wide_full, prior_loss = HgI2PModel(wide), HgI2PModel(replace(wide, edge_loss_on="prior"))
+    wide_full, paper_loss = HgI2PModel(wide), HgI2PModel(replace(wide, edge_loss="paper"))
     wide_full.load_state_dict(state)
-    prior_loss.load_state_dict(state)
-    assert prior_loss.losses(wb)["edge"] > wide_full.losses(wb)["edge"]  # GT zeros inside the mask count too
+    paper_loss.load_state_dict(state)
+    assert wide_full.losses(wb)["edge"] > paper_loss.losses(wb)["edge"]  # "masked": the GT zeros inside the mask count too
     everything = HgI2PModel(dataclasses.replace(cfg, he_pixels="all"))
     assert int(everything.he_pixel_ok.sum()) == 4 * int(full.he_pixel_ok.sum())  # patch_stride 2: a quarter of the pixels
+    # the fine loss reads the GT matches whose pixel HE-adapting refined (those fine matching reads)
+    refined = full.he_pixel_ok[b.fine_pixels]
+    assert 0 < int(refined.sum()) < len(refined)
+    features = full(b)
+    keep = torch.nonzero(refined).squeeze(1)
+    expected = fine_loss(features.pixels[b.fine_pixels[keep]], features.points[b.fine_points[keep]], b.fine_dist_3d[keep][:, keep], b.fine_dist_2d[keep][:, keep], cfg)
+    torch.testing.assert_close(full.correspondence_losses(features, b)[1], expected)
+    everything.load_state_dict(state)
+    every = everything(b)
+    torch.testing.assert_close(everything.correspondence_losses(every, b)[1], fine_loss(every.pixels[b.fine_pixels], every.points[b.fine_points], b.fine_dist_3d, b.fine_dist_2d, cfg))
 
 
 # ---------------------------------------------------------------- training

@@ -12,7 +12,7 @@ pixels of the stored image, as the correspondences are (640x480 in the paper's d
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
 from i2pbench.methods.matr.config import INFERENCE_ONLY, MatrConfig
@@ -57,6 +57,7 @@ class HgI2PConfig(MatrConfig):
     edge_loss: Literal["masked", "paper"] = "masked"  # entries of the edge loss: every pair inside the prior mask, non-edges included, or the GT edges only (paper)
     # inference only: the query image's segmentation, the predicted edges, HC-pruning
     segmenter: str = _inference("slic")  # 2D segmenter run on the test image at predict time ("" = use the view's seg2d)
+    segmenter_downscale: int = _inference(0)  # its working resolution's divisor (slic, felzenszwalb; 0 = the segmenter's default, 2: the data's own labels)
     edge_threshold: float = _inference(0.05)  # predicted edge: raw E^ (the predicted IoU) at least this (also HC-pruning's links)
     pruning: bool = _inference(True)  # HC-pruning at all (False = the paper's dagger row)
     criterion_1: bool = _inference(True)  # inside an edge-linked region pair and reprojection <= delta_rej
@@ -91,6 +92,8 @@ class HgI2PConfig(MatrConfig):
             problems.append("prior noise, lambda1 and the fallback distances must be >= 0")
         if self.segmenter and self.segmenter not in SEGMENTERS.names():
             problems.append(f"segmenter must be '' or one of {SEGMENTERS.names()}, got {self.segmenter!r}")
+        elif self.segmenter_downscale and (self.segmenter_downscale < 0 or "downscale" not in {f.name for f in fields(SEGMENTERS.get(self.segmenter).Config)}):
+            problems.append(f"segmenter_downscale needs a segmenter with a `downscale` option and must be >= 0, got {self.segmenter!r}, {self.segmenter_downscale}")
         if not 0 <= self.beta <= 1 or not 0 < self.tau_rej_keep <= 1 or not -1 <= self.tau_rej_fixed <= 1 or not 0 <= self.edge_threshold <= 1:
             problems.append("beta and edge_threshold must lie in [0, 1], tau_rej_keep in (0, 1], tau_rej_fixed in [-1, 1]")
         if problems:

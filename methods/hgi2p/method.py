@@ -6,7 +6,8 @@ resume; `FitConfig.init_from` (a fine-tuning cell) starts from that folder's tra
 (`Matr.fit`).
 `predict` reads the view's image, cloud, colours, intrinsics and seg3d, and the runner's prior; the
 query image's 2D segments come from running `segmenter` on the image (timed as `segmentation`, as the
-paper runs FastSAM at inference), or from the view's seg2d when `segmenter` is "". It never reads the
+paper runs FastSAM at inference; `segmenter_downscale` sets its working resolution), or from the view's
+seg2d when `segmenter` is "". It never reads the
 depth, the GT pose or the GT edges. `Prediction.edges` holds the predicted edges (`edges.py`) when the
 query's 2D segments are the view's seg2d (same ids as the GT edges, which edge precision needs).
 Timings: segmentation, preprocess, backbones, coarse_matching,
@@ -54,7 +55,8 @@ class HgI2P(Matr):
                 raise ValueError(f"{view.sample_id}: hgi2p with segmenter = '' needs the view's seg2d")
             return view.seg2d, None
         if self._segmenter is None:
-            self._segmenter = make_segmenter(self.config.segmenter)
+            options = {"downscale": self.config.segmenter_downscale} if self.config.segmenter_downscale else None
+            self._segmenter = make_segmenter(self.config.segmenter, options)
         start = time.perf_counter()
         labels = self._segmenter.segment(np.ascontiguousarray(view.image))
         return labels, time.perf_counter() - start
