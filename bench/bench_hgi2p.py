@@ -402,7 +402,8 @@ def ordering(args: argparse.Namespace) -> None:
     scenes = sorted({s.scene for s in SampleReader(args.run)})
     heldout = [s for s in args.heldout.split(",") if s]
     protocol = ordering_protocol(heldout, scenes)
-    rows = [(label, method, config) for label, method, config in ORDERING_ROWS]
+    budget = {"epochs": args.train_epochs} if args.train_epochs else {}  # the same for matr and hgi2p
+    rows = [(label, method, config | (budget if method in ("matr", "hgi2p") else {})) for label, method, config in ORDERING_ROWS]
     out = Path(args.out)
     run_benchmark(protocol, args.run, out, rows, models=args.models, device=args.device)
     results = pd.read_parquet(out / "results.parquet")
@@ -442,6 +443,7 @@ def main() -> None:
     parser.add_argument("run", nargs="?", help="demo: the RUN folder; ordering: the demo's data root")
     parser.add_argument("--out", help="ordering: the RUN folder to write (a rerun resumes it)")
     parser.add_argument("--models", help="ordering: the model store with the trained weights (default OUT/models; what it lacks is trained)")
+    parser.add_argument("--train-epochs", type=int, default=0, help="ordering: training epochs of matr and hgi2p (0 = the demo protocol's 20)")
     parser.add_argument("--heldout", default="", help="ordering: comma-separated scenes left out of training and tested on every sample")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=3)

@@ -30,8 +30,8 @@ from .run_data import RunData
 
 METRIC_LABELS = {"edge_precision": "Precision"}
 EDGE_PRECISION = (
-    "Precision (edge precision): per sample, the share of the predicted I2P edges (row-normalised E^ >= the "
-    "method's edge_threshold, 0.1) that are GT edges (IoU > 0 of the 2D segment and the 3D segment projected "
+    "Precision (edge precision): per sample, the share of the predicted I2P edges (the predicted IoU E^ at "
+    "least the method's edge_threshold) that are GT edges (IoU > 0 of the 2D segment and the 3D segment projected "
     "with the GT pose; `i2pbench.metrics.edge_precision`); the mean over a scene's samples, then over the "
     "scenes; N/A for a row whose method predicts no edges in the data's segment ids."
 )

@@ -174,13 +174,13 @@ def _matching_case(gen: torch.Generator, m: int = 6) -> tuple[Affinities, torch.
 
 
 def _trained_ranking(loss: str) -> tuple[float, float]:
-    """MP-mining (axial) trained on the edge loss `loss` for 150 random matching cases; on 20 new ones:
+    """MP-mining (axial) trained on the edge loss `loss` for 100 random matching cases; on 20 new ones:
     (the share of rows whose highest masked E^ is the GT edge, the precision of E^ >= edge_threshold)."""
     torch.manual_seed(0)
     mining = MPMining(("E1", "E2", "E3"), 16, 4, "axial", 1 << 22)
     optimiser = torch.optim.Adam(mining.parameters(), lr=3e-3)
     gen = torch.Generator().manual_seed(0)
-    for _ in range(150):
+    for _ in range(100):
         g, mask, target = _matching_case(gen)
         optimiser.zero_grad()
         edge_loss(mining(g, mask), target, mask, loss).backward()

@@ -58,7 +58,7 @@ class HgI2PConfig(MatrConfig):
     # inference only: the query image's segmentation, the predicted edges, HC-pruning
     segmenter: str = _inference("slic")  # 2D segmenter run on the test image at predict time ("" = use the view's seg2d)
     segmenter_downscale: int = _inference(0)  # its working resolution's divisor (slic, felzenszwalb; 0 = the segmenter's default, 2: the data's own labels)
-    edge_threshold: float = _inference(0.05)  # predicted edge: raw E^ (the predicted IoU) at least this (also HC-pruning's links)
+    edge_threshold: float = _inference(0.1)  # predicted edge: raw E^ (the predicted IoU) at least this (also HC-pruning's links)
     pruning: bool = _inference(True)  # HC-pruning at all (False = the paper's dagger row)
     criterion_1: bool = _inference(True)  # inside an edge-linked region pair and reprojection <= delta_rej
     criterion_2: bool = _inference(True)  # graph-consistency score passes tau_rej
