@@ -67,7 +67,7 @@ class HgI2PConfig(MatrConfig):
     tau_rej_keep: float = _inference(0.85)  # top-k: the share of correspondences kept by criterion II
     tau_rej_fixed: float = _inference(0.98)  # fixed: the cosine threshold of criterion II
     pnp_solver: Literal["usac", "p3p"] = _inference("usac")  # region pose: OpenCV's USAC (MAGSAC++) or P3P RANSAC (the demo's, slower)
-    pnp_iterations: int = _inference(5000)  # PnP-RANSAC on region centres (the demo's P3P, 5000, 5 px)
+    pnp_iterations: int = _inference(1000)  # PnP-RANSAC on region centres, 5 px (the demo: 5000); 1000 finds an all-inlier sample of 4 at 99.9 % down to 29 % inlier links
     pnp_reprojection_px: float = _inference(5.0)
     fallback_rotation_deg: float = _inference(20.0)  # a region pose farther from the prior is replaced by the prior
     fallback_translation_m: float = _inference(0.4)
