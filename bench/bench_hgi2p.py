@@ -115,17 +115,16 @@ def latency_case(args: tuple) -> dict:
         method.device = device
         method.model = method.recipe.model(method.config).to(device).eval()
         method.model.load_state_dict({k: v for k, v in state.items() if k in method.model.state_dict()})
-    out = {}
-    for label, method in rows.items():
-        times: dict[str, list[float]] = {}
-        for k in range(repeats + 1):
-            s = samples[k % len(samples)]
-            prior = perturb_pose(s.T_cam_from_cloud, 5.0, 0.1, np.random.default_rng(k))
+    times: dict[str, dict[str, list[float]]] = {label: {} for label in rows}
+    for k in range(repeats + 1):  # the rows interleaved, so that a shared machine's load hits them alike
+        s = samples[k % len(samples)]
+        prior = perturb_pose(s.T_cam_from_cloud, 5.0, 0.1, np.random.default_rng(k))
+        for label, method in rows.items():
             timings = method.predict(SampleView(view_fields(s, {"segments"})), prior).timings
             if k:
                 for stage, seconds in timings.items():
-                    times.setdefault(stage, []).append(seconds)
-        out[label] = {stage: float(np.median(v)) for stage, v in times.items()}
+                    times[label].setdefault(stage, []).append(seconds)
+    out = {label: {stage: float(np.median(v)) for stage, v in stages.items()} for label, stages in times.items()}
     out["regions"] = [int(samples[0].seg2d.max()), int(len(np.unique(samples[0].seg3d[samples[0].seg3d >= 0])))]
     out["points"] = int(len(samples[0].points))
     return out
