@@ -1,8 +1,9 @@
 """Predicted heterogeneous edges: the (2D segment id, 3D segment id) pairs whose raw E^ (the predicted
-IoU, before the row normalisation) is at least `edge_threshold` (0.1), as a structured edge array (`i2pbench.sample.EDGE_DTYPE`, `iou`
-holding the E^ value). The decision reads each pair's own score, so it does not depend on how many
-pairs of its row the prior mask keeps (a threshold on the row-normalised E^ passes every pair of a flat
-row of at most 1 / threshold pairs and none of a longer one). `HgI2P.predict` returns them in `Prediction.edges`; the scorer's edge precision
+IoU, before the row normalisation) is at least `edge_threshold` (0.1), as a structured edge array
+(`i2pbench.sample.EDGE_DTYPE`, `iou` holding the E^ value). The decision reads each pair's own score,
+so it does not depend on how many pairs of its row the prior mask keeps (a threshold on the
+row-normalised E^ passes every pair of a flat row of at most 1 / threshold pairs and none of a longer
+one). `HgI2P.predict` returns them in `Prediction.edges`; the scorer's edge precision
 (`i2pbench.metrics.edge_precision`) compares them with the sample's GT edges.
 """
 

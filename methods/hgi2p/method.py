@@ -7,9 +7,9 @@ resume; `FitConfig.init_from` (a fine-tuning cell) starts from that folder's tra
 `predict` reads the view's image, cloud, colours, intrinsics and seg3d, and the runner's prior; the
 query image's 2D segments come from running `segmenter` on the image (timed as `segmentation`, as the
 paper runs FastSAM at inference; `segmenter_downscale` sets its working resolution), or from the view's
-seg2d when `segmenter` is "". It never reads the
-depth, the GT pose or the GT edges. `Prediction.edges` holds the predicted edges (`edges.py`) when the
-query's 2D segments are the view's seg2d (same ids as the GT edges, which edge precision needs).
+seg2d when `segmenter` is "". It never reads the depth, the GT pose or the GT edges.
+`Prediction.edges` holds the predicted edges (`edges.py`) when the query's 2D segments are the view's
+seg2d (same ids as the GT edges, which edge precision needs).
 Timings: segmentation, preprocess, backbones, coarse_matching,
 mp_mining, he_adapting, fine_matching, hc_pruning (seconds; CUDA synchronised at every boundary).
 """

@@ -9,8 +9,8 @@ whose pixel HE-adapting refined (`he_pixels`), the pixels fine matching reads at
 and inference compare the same refined features. Coarse matching is MATR's, unchanged. At
 inference this is the `refine_fine` hook of `MatrModel.match`, timed as `mp_mining` (region pooling,
 affinities, MP-mining) and `he_adapting`; the raw E^ (the predicted IoU) comes back in
-`Matches.extras["edges"]`. The state dict
-holds MATR's keys unchanged, so a trained `matr` model can start an `hgi2p` training.
+`Matches.extras["edges"]`. The state dict holds MATR's keys unchanged, so a trained `matr` model can
+start an `hgi2p` training.
 """
 
 from __future__ import annotations
