@@ -365,13 +365,15 @@ TABLE_7 = {"hgi2p-e1": ("E1",), "hgi2p-e12": ("E1", "E2"), "hgi2p-noprune": ("E1
 
 
 def ordering_protocol(heldout: list[str], scenes: list[str]):
-    """The demo protocol; with `heldout` scenes its cell trains on the other scenes' train split and also
-    tests on every sample of the held-out scenes (test label `held-out <scene>`)."""
+    """The demo protocol at its main prior level only (no prior sweep); with `heldout` scenes its cell
+    trains on the other scenes' train split and also tests on every sample of the held-out scenes (test
+    label `held-out <scene>`)."""
     import dataclasses
 
     from i2pbench.protocol import Cell, Selection, TestSet, load_protocol
 
     demo = load_protocol("demo")
+    demo = dataclasses.replace(demo, prior=dataclasses.replace(demo.prior, sweep=[]))
     if not heldout:
         return demo
     seen = [s for s in scenes if s not in heldout]
