@@ -268,8 +268,11 @@ def test_protocol_dagger_rows_say_what_the_dagger_means(protocols, tables):
 def test_protocol_matches_point_at_the_suites_rows(protocols):
     """MATR -> matr, Hg-I2P -> hgi2p, Hg-I2P† (without HC-pruning) -> hgi2p-noprune in the comparison
     tables and the runtimes; on KITTI the dagger is the multi-scan input the protocol builds. An ablation
-    setup matches where its printed IR/RR equal Table 1's office AVG of Hg-I2P or Hg-I2P†."""
+    setup matches where its printed IR/RR equal Table 1's office AVG of Hg-I2P or Hg-I2P†, or Table 9's
+    criterion-I-only RR (hgi2p-crit1: Table 11's sweep ran criterion I alone)."""
     office = {(r.method, r.metric): r.values[AVG] for r in select(protocols["7scenes-cross-scene"].published, table="tab:res_1", cell="O")}
+    [crit1] = [r for r in select(protocols["ablation-office"].published, table="tab:ab_3") if r.metric == "RR" and r.switches == {"criterion_I": True, "criterion_II": False}]
+    office["Hg-I2P crit1", "RR"] = crit1.values[AVG]
     by_setup: dict[tuple, list[PublishedRow]] = {}
     for name, row in shipped_rows(protocols):
         if setup_of(row):
@@ -282,7 +285,9 @@ def test_protocol_matches_point_at_the_suites_rows(protocols):
     assert len(by_setup) == 26  # ablation settings: 3 + 6 + 3 + 5 + 2 + 5 + 2
     for rows in by_setup.values():
         scored = [r for r in rows if r.metric in ("IR", "RR")]
-        want = next((label for method, label in (("Hg-I2P", "hgi2p"), ("Hg-I2P†", "hgi2p-noprune")) if scored and all(r.values[AVG] == office[method, r.metric] for r in scored)), "")
+        table_9 = rows[0].table_label == "tab:ab_3"  # its own criterion-I row is the reference, not a match
+        pairs = (("Hg-I2P", "hgi2p"), ("Hg-I2P†", "hgi2p-noprune")) + (() if table_9 else (("Hg-I2P crit1", "hgi2p-crit1"),))
+        want = next((label for method, label in pairs if scored and all(office.get((method, r.metric)) == r.values[AVG] for r in scored)), "")
         assert {r.matches for r in rows} == {want}, rows[0].describe()
 
 
