@@ -24,7 +24,7 @@ from i2pbench.segment import SEGMENTERS
 # (feature) and E0d (distance).
 PATHS = ("E1", "E2", "E3", "E1d", "E2d", "E3d", "E0", "E0d")
 
-HG_PRESETS: dict[str, dict[str, Any]] = {"paper": {"epochs": 30}, "tiny": {}}
+HG_PRESETS: dict[str, dict[str, Any]] = {"paper": {"epochs": 30}, "tiny": {}, "small": {}}
 
 
 def _inference(default: Any) -> Any:
