@@ -51,7 +51,7 @@ def models_text(run: RunData) -> str:
     """The rows of learned methods (config with a `preset`) that did not run the paper's preset and
     official fidelity, with what they ran, and the rows that started from given weights, with those
     weights' provenance and whether they were fine-tuned; "" when neither is the case."""
-    methods = run.config.get("methods", {})
+    methods = run.config.get("resolved", {}).get("methods", {})  # RUN/config.json: each row's resolved method
     configs = {label: (methods.get(label) or {}).get("config") or {} for label in run.methods}
     off = [f"{label}: {c['preset']} preset, {c.get('fidelity', 'project')} fidelity" for label, c in configs.items()
            if "preset" in c and (c["preset"], c.get("fidelity", "project")) != ("paper", "official")]  # fmt: skip

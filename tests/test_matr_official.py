@@ -253,9 +253,9 @@ def test_the_caption_names_rows_that_did_not_run_the_paper_preset():
 
     from i2pbench.reports.captions import models_text
 
-    config = {"methods": {"matr": {"config": {"preset": "tiny", "fidelity": "project"}}, "hgi2p": {"config": {"preset": "paper", "fidelity": "official"}},
-                          "p2p": {"config": {}}}}  # fmt: skip
+    config = {"resolved": {"methods": {"matr": {"config": {"preset": "tiny", "fidelity": "project"}}, "hgi2p": {"config": {"preset": "paper", "fidelity": "official"}},
+                          "p2p": {"config": {}}}}}  # fmt: skip
     text = models_text(SimpleNamespace(config=config, methods=["matr", "hgi2p", "p2p"]))
     assert "matr: tiny preset, project fidelity" in text and "hgi2p" not in text and "p2p" not in text
-    config["methods"]["matr"]["config"] = {"preset": "paper", "fidelity": "official"}
+    config["resolved"]["methods"]["matr"]["config"] = {"preset": "paper", "fidelity": "official"}
     assert models_text(SimpleNamespace(config=config, methods=["matr", "hgi2p", "p2p"])) == ""

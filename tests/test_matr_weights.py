@@ -152,8 +152,8 @@ def test_the_caption_names_the_start_weights_and_how_they_were_used():
 
     from i2pbench.reports.captions import models_text
 
-    config = {"methods": {"matr": {"config": {"preset": "small", "fidelity": "project", "weights": "synth-small", "epochs": 0}},
-                          "hgi2p": {"config": {"preset": "small", "fidelity": "project", "weights": "synth-small", "epochs": 3}}}}  # fmt: skip
+    config = {"resolved": {"methods": {"matr": {"config": {"preset": "small", "fidelity": "project", "weights": "synth-small", "epochs": 0}},
+                          "hgi2p": {"config": {"preset": "small", "fidelity": "project", "weights": "synth-small", "epochs": 3}}}}}  # fmt: skip
     text = models_text(SimpleNamespace(config=config, methods=["matr", "hgi2p"]))
     recipe = json.loads((weights_folder("synth-small") / "recipe.json").read_text())
     assert f"matr from weights synth-small (matr pre-trained on {recipe['samples']} samples of 20 procedural rooms" in text
