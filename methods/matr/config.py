@@ -66,22 +66,16 @@ PRESETS: dict[str, dict[str, Any]] = {
         "gt_radius_2d": 8.0, "fine_negative_radius_2d": 12.0,
         "epochs": 10, "lr": 1e-3, "lr_decay": 1.0,
     },
-    # The CPU preset of the shipped weights (docs/methods/matr.md, "The CPU preset"): tiny's network, but every
-    # pixel of a patch takes part in fine matching (a 4 px grid of a 640x480 image, where tiny's stride 2
-    # gives 8 px), 6000 points (about 5 cm apart on a room fragment, tiny's 3000 leave 7 cm), and the fine GT
-    # radii of MATR (8 / 12 px of a 640x480 image) in model pixels: tiny keeps 8 / 12 model pixels, which
-    # are 32 / 48 px of the stored image and let a match 30 px off count as a positive.
-    "small": {
-        "fidelity": "project",
-        "image_width": 160, "image_height": 120, "coarse_grid": (12, 16), "patch_levels": 3, "patch_stride": 1,
-        "image_base_channels": 16, "fine_dim": 32,
-        "max_points": 6000, "num_stages": 3, "base_voxel": 0.1, "kernel_size": 15, "point_init_dim": 16,
-        "neighbor_limit": 20, "points_per_node": 128,
-        "transformer_dim": 64, "transformer_heads": 2, "transformer_blocks": ("self", "cross") * 2,
-        "gt_radius_2d": 2.0, "fine_negative_radius_2d": 3.0,
-        "epochs": 6, "lr": 1e-3, "lr_decay": 0.8,
-    },
 }  # fmt: skip
+
+# The CPU preset of the shipped weights (docs/methods/matr.md, "Shipped weights and the CPU preset"): tiny's network, but every
+# pixel of a patch takes part in fine matching (a 4 px grid of a 640x480 image, where tiny's stride 2
+# gives 8 px), 6000 points (about 5 cm apart on a room fragment, tiny's 3000 leave 7 cm), and the fine GT
+# radii of MATR (8 / 12 px of a 640x480 image) in model pixels: tiny keeps 8 / 12 model pixels, which
+# are 32 / 48 px of the stored image and let a match 30 px off count as a positive.
+PRESETS["small"] = PRESETS["tiny"] | {
+    "patch_stride": 1, "max_points": 6000, "gt_radius_2d": 2.0, "fine_negative_radius_2d": 3.0, "epochs": 6, "lr_decay": 0.8,
+}
 
 # What each fidelity sets where the field is left None. Inference (the official 7-Scenes folder's,
 # model.py:339-342 and config.py:109-110): coarse mutual top-3 within distance 0.75, fine mutual top-1;
