@@ -229,19 +229,26 @@ def test_noprune_is_a_superset_and_reuses_the_trained_model(trained, test_sample
 
 
 def test_inference_switches_change_what_they_should(trained, test_samples):
+    """On every sample: criterion II keeps 85 %, pruning keeps the union of both criteria, a wider
+    delta_rej keeps more under criterion I. delta_rej only acts where a region pose can be formed (without
+    one criterion I keeps the linked correspondences whatever delta_rej is), so it must change the answer
+    on at least one sample, as the fixed tau_rej must."""
     _, workdir = trained
-    s = test_samples[3]
-    answers = {}
-    for name, values in {
+    switches = {
         "both": {}, "I": {"criterion_2": False}, "II": {"criterion_1": False}, "I_tight": {"criterion_2": False, "delta_rej": 5.0},
         "I_loose": {"criterion_2": False, "delta_rej": 25.0}, "II_fixed": {"criterion_1": False, "tau_rej": "fixed", "tau_rej_fixed": 0.99},
         "none": {"pruning": False},
-    }.items():  # fmt: skip
-        answers[name] = _pairs(_loaded(workdir, **values).predict(_view(s), _prior(s)))
-    assert answers["both"] == answers["I"] | answers["II"]  # the union of the two criteria
-    assert answers["I_tight"] <= answers["I"] <= answers["I_loose"] and answers["I_tight"] != answers["I_loose"]
-    assert len(answers["II"]) == int(np.ceil(0.85 * len(answers["none"])))  # top-k: 85 % of the matches
-    assert answers["II_fixed"] != answers["II"]
+    }  # fmt: skip
+    methods = {name: _loaded(workdir, **values) for name, values in switches.items()}
+    delta_acts = tau_acts = False
+    for s in test_samples[:6]:
+        answers = {name: _pairs(method.predict(_view(s), _prior(s))) for name, method in methods.items()}
+        assert answers["both"] == answers["I"] | answers["II"]  # the union of the two criteria
+        assert answers["I_tight"] <= answers["I"] <= answers["I_loose"]
+        assert len(answers["II"]) == int(np.ceil(0.85 * len(answers["none"])))  # top-k: 85 % of the matches
+        delta_acts |= answers["I_tight"] != answers["I_loose"]
+        tau_acts |= answers["II_fixed"] != answers["II"]
+    assert delta_acts and tau_acts
 
 
 def test_one_seed_gives_identical_correspondences(train_samples, test_samples, tmp_path):

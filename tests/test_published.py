@@ -311,6 +311,7 @@ def test_shipped_protocols_carry_their_tables(protocols):
         "demo": (0, 0),
         "kitti-finetune": (16, 16),
         "rgbdv2-standard": (16, 16),
+        "tum-fr1rpy": (0, 0),
     }
     assert protocols["cross-dataset"].to_dict()["published"][0]["values"]["RG-1"] == 0.351
 
