@@ -68,13 +68,15 @@ def describe_weights(name: str) -> str:
     if is_checkpoint_file(name):
         return f"the official 2D3D-MATR checkpoint {Path(name).name}"
     try:
-        recipe = json.loads((weights_folder(name) / "recipe.json").read_text())
+        folder = weights_folder(name)
+        recipe = json.loads((folder / "recipe.json").read_text())
     except (ConfigError, OSError):
         return f"weights {name} (no recipe found)"
     corpus = recipe["corpus"]
+    where = f"methods/matr/weights/{folder.name}" if folder.parent == SHIPPED_DIR else str(folder)
     return (
         f"weights {recipe['name']} ({recipe['method']} pre-trained on {recipe['samples']} samples of {corpus['scenes']} procedural rooms, "
-        f"`i2pbench synth` seed {corpus['seed']}, {recipe['epochs']} epochs; methods/matr/weights/{recipe['name']}/RECIPE.md)"
+        f"`i2pbench synth` seed {corpus['seed']}, {recipe['epochs']} epochs; {where}/RECIPE.md)"
     )
 
 
