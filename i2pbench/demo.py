@@ -23,7 +23,7 @@ STAMP = "demo.json"
 DEFAULT_METHODS = ("identity-prior", "oracle", "render-match", "matr", "hgi2p", "hgi2p-noprune")
 # `--train-from-scratch`: the learned methods train their tiny presets on the demo's train split from a
 # fresh initialisation (the demo's path before shipped weights), instead of starting from `synth-small`.
-FROM_SCRATCH = {"preset": "tiny", "weights": "", "epochs": 20}
+FROM_SCRATCH = {"preset": "tiny", "weights": "", "epochs": 20, "lr": 1e-3, "val_fraction": 0.1}  # the tiny presets' own lr and hold-out
 LEARNED = ("matr", "hgi2p")
 
 

@@ -27,8 +27,8 @@ from i2pbench.config import to_mapping
 from i2pbench.convert import CONVERTERS, PrepareConfig
 from i2pbench.convert.pipeline import prepare
 from i2pbench.method import FitConfig, create_method
-from i2pbench.runplan import TrainSamples
 from i2pbench.reader import SampleReader
+from i2pbench.runplan import TrainSamples
 from i2pbench.segment import annotator_factory
 from i2pbench.synth import read_manifest, synthesize
 
