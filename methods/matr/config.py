@@ -233,7 +233,7 @@ class MatrConfig:
             problems.append("val_fraction must lie in [0, 1); num_workers, topk and min_node_size must be >= 0")
         if min(self.aug_rotation_deg, self.aug_translation_m, self.aug_noise_m, self.weight_decay) < 0 or not 0 < self.lr_decay <= 1:
             problems.append("augmentation sizes and weight_decay must be >= 0, lr_decay in (0, 1]")
-        if self.weights and Path(self.weights).expanduser().is_file() and self.fidelity != "official":
+        if is_checkpoint_file(self.weights) and self.fidelity != "official":
             problems.append("weights naming a file (an official 2D3D-MATR checkpoint) needs fidelity = 'official'")
         if self.neighbor_limits and len(self.neighbor_limits) != self.num_stages:
             problems.append(f"neighbor_limits needs one limit per stage ({self.num_stages}), got {list(self.neighbor_limits)}")
@@ -241,6 +241,12 @@ class MatrConfig:
             problems.append("test_max_points must be >= -1 (0 = all, -1 = max_points), min_pair_overlap in [0, 1]")
         if problems:
             raise ValueError("invalid matr config: " + "; ".join(problems))
+
+
+def is_checkpoint_file(name: str) -> bool:
+    """True when `MatrConfig.weights` names a file: an official 2D3D-MATR checkpoint (`official`), which
+    training imports; a shipped name or a weights folder is a start for training instead."""
+    return bool(name) and Path(name).expanduser().is_file()
 
 
 def training_key_fields(config: MatrConfig) -> dict[str, Any]:

@@ -26,11 +26,11 @@ from i2pbench.manifest import sha256_file
 from i2pbench.method import FitConfig, Method, Prediction, SampleView
 
 from .checkpoint import MODEL_FILE, load_model_state
-from .config import MatrConfig, training_key
+from .config import MatrConfig, is_checkpoint_file, training_key
 from .inference import correspondences
 from .model import MatrModel
 from .train import MATR_RECIPE, train
-from .weights import is_checkpoint_file, load_weights, weights_file
+from .weights import load_weights, weights_file
 
 
 class Matr(Method):

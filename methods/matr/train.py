@@ -28,13 +28,12 @@ from i2pbench.metrics import inlier_ratio_3d, metric_scale
 from i2pbench.sample import Sample
 
 from . import checkpoint
-from .config import MatrConfig, training_key
+from .config import MatrConfig, is_checkpoint_file, training_key
 from .data import TrainingPairs, collate, subsample_ids
 from .inference import Correspondences, correspondences
 from .model import MatrModel
 from .official import project_state, read_official_checkpoint
 from .pointcloud import calibrate_neighbor_limits
-from .weights import is_checkpoint_file
 
 VALIDATION_RADIUS_M = 0.05  # the IR radius of MATR's evaluation
 CALIBRATION_STREAM = 7351  # random stream of the calibration subsample (seeded with the training seed)

@@ -20,7 +20,7 @@ from safetensors.torch import load_file
 from i2pbench.errors import ConfigError
 
 from .checkpoint import CONFIG_FILE, MODEL_FILE
-from .config import KEY_NEUTRAL, MatrConfig
+from .config import KEY_NEUTRAL, MatrConfig, is_checkpoint_file
 
 SHIPPED_DIR = Path(__file__).parent / "weights"
 
@@ -32,12 +32,6 @@ MODEL_FIELDS = (
     "point_init_dim", "neighbor_limit", "points_per_node", "norm_groups", "transformer_dim", "transformer_heads",
     "transformer_blocks", "fourier_frequencies",
 )  # fmt: skip
-
-
-def is_checkpoint_file(name: str) -> bool:
-    """True when `MatrConfig.weights` names a file: an official 2D3D-MATR checkpoint (`official`), which
-    training imports; a shipped name or a weights folder is a start for training instead."""
-    return bool(name) and Path(name).expanduser().is_file()
 
 
 def shipped_weights() -> list[str]:
