@@ -34,16 +34,17 @@ CASES = [  # label, config keys, stored image width, height, cloud points
 ]
 
 
-def make_data(root: Path, width: int, height: int, points: int) -> Path:
-    """One synthetic room (8 frames, one 4-frame fragment per image pair) prepared at width x height."""
+def make_data(root: Path, width: int, height: int, points: int, frames: int = 8) -> Path:
+    """One synthetic room (two sequences of `frames` frames, one 4-frame fragment per image pair)
+    prepared at width x height."""
     from i2pbench.convert import CONVERTERS, PrepareConfig
     from i2pbench.convert.pipeline import prepare
     from i2pbench.synth import synthesize
 
-    raw = root / "raw"
+    raw = root / f"raw_{frames}"
     if not raw.exists():
-        synthesize(raw, "7scenes", scenes=1, frames=8, seed=0)
-    out = root / f"data_{width}x{height}_{points}"
+        synthesize(raw, "7scenes", scenes=1, frames=frames, seed=0)
+    out = root / f"data_{width}x{height}_{points}_{frames}"
     config = PrepareConfig(fragment_frames=4, stride=2, width=width, height=height, voxel=0.01, max_points=points)
     prepare(CONVERTERS.get("7scenes")(raw), out, config, None, progress=False)
     return out

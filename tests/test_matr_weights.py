@@ -5,6 +5,7 @@ loaded into MATR's part only."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -37,13 +38,17 @@ def recorded(folder: Path) -> dict:
 
 @pytest.mark.parametrize("name", shipped_weights())
 def test_shipped_weights_match_their_recorded_training(name):
+    from i2pbench.methods.hgi2p.config import HgI2PConfig
+    from i2pbench.methods.hgi2p.model import HgI2PModel
+
     folder = weights_folder(name)
     stored = recorded(folder)
-    config = from_mapping(MatrConfig, stored["config"], name)
-    assert training_key(config) == stored["training_key"]
-    model = MatrModel(config)
-    model.load_state_dict(load_weights(name, config))  # strict: every tensor of the network, nothing else
     recipe = json.loads((folder / "recipe.json").read_text())
+    config_cls, model_cls = {"matr": (MatrConfig, MatrModel), "hgi2p": (HgI2PConfig, HgI2PModel)}[recipe["method"]]
+    config = from_mapping(config_cls, stored["config"], name)
+    assert training_key(config) == stored["training_key"]
+    model = model_cls(config)
+    model.load_state_dict(load_weights(name, config))  # strict: every tensor of the network, nothing else
     assert recipe["name"] == name and recipe["epochs"] == config.epochs
     assert recipe["corpus"]["seed"] not in (0, HELD_OUT_SEED)  # neither the demo's rooms nor the held-out ones
     assert f"--seed {recipe['corpus']['seed']}" in (folder / "RECIPE.md").read_text()
@@ -106,26 +111,28 @@ def test_a_derived_model_takes_matr_part_and_keeps_its_own_initialisation():
 
 @pytest.mark.e2e
 def test_shipped_weights_register_rooms_never_seen_in_pre_training(tmp_path, one_torch_thread):
-    """synth-small as shipped (no fine-tuning) on a procedural room of the held-out seed, at the demo's
-    prior (5 deg / 10 cm): far more pairs register at RMSE < 5 cm than the prior itself, and its matches
-    beat the untrained network's IR."""
+    """The demo's matr weights as shipped (no fine-tuning) on a procedural room of the held-out seed, at the
+    demo's prior (5 deg / 10 cm) and PnP setting: far more pairs register at RMSE < 5 cm than the prior
+    itself, and its matches beat the untrained network's IR."""
     from i2pbench.convert import CONVERTERS, PrepareConfig
     from i2pbench.convert.pipeline import prepare
     from i2pbench.evaluate import EvalConfig, score_sample
     from i2pbench.jobs import prior_for
-    from i2pbench.protocol import PriorNoise
+    from i2pbench.protocol import PriorNoise, load_protocol
     from i2pbench.reader import SampleReader
     from i2pbench.synth import synthesize
 
     synthesize(tmp_path / "raw", "7scenes", scenes=1, frames=24, seed=HELD_OUT_SEED)
     prepare(CONVERTERS.get("7scenes")(tmp_path / "raw"), tmp_path / "data", PrepareConfig(fragment_frames=12, stride=2), progress=False)
     samples = list(SampleReader(tmp_path / "data"))
-    stored = recorded(weights_folder("synth-small"))["config"]
-    shipped = Matr(from_mapping(MatrConfig, {**stored, "weights": "synth-small", "epochs": 0}, "test"))
+    demo = load_protocol("demo")
+    name = demo.methods["matr"]["weights"]
+    stored = recorded(weights_folder(name))["config"]
+    shipped = Matr(from_mapping(MatrConfig, {**stored, "weights": name, "epochs": 0}, "test"))
     shipped.fit(samples[:2], FIT, tmp_path / "w")
     untrained = Matr(from_mapping(MatrConfig, stored, "test"))
     untrained.model = MatrModel(untrained.config).eval()
-    evaluation = EvalConfig.from_dict({"rr_threshold": 0.05, "pnp_setting": "scored"})
+    evaluation = demo.evaluation
     priors = [prior_for(s, PriorNoise(5.0, 0.1), 0) for s in samples]
 
     def scored(method) -> list[dict]:
@@ -159,3 +166,17 @@ def test_the_caption_names_the_start_weights_and_how_they_were_used():
     assert f"matr from weights synth-small (matr pre-trained on {recipe['samples']} samples of 20 procedural rooms" in text
     assert "seed 1000, 6 epochs" in text and "used as they are" in text
     assert "hgi2p from weights synth-small" in text and "fine-tuned 3 epochs on the cell's train split" in text
+
+
+def test_weights_that_continue_others_count_both_trainings(tmp_path):
+    """A recipe that started from other weights (`--set weights=...`): its caption line and total epochs
+    include the start's pre-training."""
+    from i2pbench.methods.matr.weights import describe_weights, total_epochs
+
+    start = json.loads((weights_folder("synth-small") / "recipe.json").read_text())
+    folder = tmp_path / "continued"
+    shutil.copytree(weights_folder("synth-small"), folder)
+    recipe = {**start, "name": "continued", "epochs": 4, "overrides": {**start["overrides"], "weights": "synth-small"}}
+    (folder / "recipe.json").write_text(json.dumps(recipe))
+    assert total_epochs(str(folder)) == 4 + start["epochs"]
+    assert f"4 epochs on top of the {start['epochs']} of weights synth-small" in describe_weights(str(folder))

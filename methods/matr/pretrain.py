@@ -16,7 +16,6 @@ import argparse
 import json
 import platform
 import shutil
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from i2pbench.segment import annotator_factory
 from i2pbench.synth import read_manifest, synthesize
 
 from .checkpoint import CONFIG_FILE, LOG_FILE, MODEL_FILE
+from .weights import total_epochs
 
 HELD_OUT_SEED = 2000  # procedural rooms never used in pre-training (nor in the demo, whose rooms are seed 0)
 PROTOCOL = "pretrain-synth"
@@ -85,6 +85,7 @@ def export(workdir: Path, target: Path, recipe: dict[str, Any]) -> Path:
         f"- Corpus: `i2pbench synth --layout 7scenes --scenes {c['scenes']} --frames {c['frames']} --seed {c['seed']}`, prepared by",
         f"  `prepare 7scenes --fragment-frames {c['fragment_frames']} --stride {c['stride']} --segmenter {c['segmenter']}`: {recipe['samples']} samples, both splits.",
         f"- Config: `{json.dumps(recipe['overrides'], sort_keys=True)}` on the method's defaults (the resolved config is config.json).",
+        *([f"- Started from the weights `{start}` (their RECIPE.md); {total_epochs(start) + recipe['epochs']} epochs of pre-training in all."] if (start := recipe["overrides"].get("weights")) else []),
         f"- Training: {recipe['epochs']} epochs, {recipe['wall_seconds'] / 60:.0f} min wall on {recipe['machine']}, torch {recipe['torch']}, {recipe['threads']} torch thread(s);",
         "  the per-epoch losses and held-out figures are train_log.jsonl.",
         f"- Never seen in training: the demo's rooms (seed 0) and the held-out rooms (seed {HELD_OUT_SEED}).",
@@ -93,12 +94,17 @@ def export(workdir: Path, target: Path, recipe: dict[str, Any]) -> Path:
     return target
 
 
+def training_seconds(workdir: Path) -> float:
+    """Wall seconds of the training's epochs, from its log (so a resumed training counts every epoch once)."""
+    lines = (workdir / LOG_FILE).read_text().splitlines()
+    return sum(json.loads(line)["seconds"] for line in lines if line.strip())
+
+
 def pretrain(out: Path, method: str, name: str, overrides: dict[str, Any], corpus: Corpus = Corpus(), threads: int = 2, data: Path | None = None) -> Path:
     """Run (or resume) the recipe for `method` with config `overrides`; returns the exported weights
     folder. `data`: the corpus already prepared elsewhere (the same rooms and settings), used as it is."""
     torch.set_num_threads(threads)
     out = Path(out)
-    started = time.perf_counter()
     data = Path(data) if data is not None else make_corpus(out, corpus)
     samples = corpus_samples(data)
     instance = create_method(method, overrides)
@@ -107,7 +113,7 @@ def pretrain(out: Path, method: str, name: str, overrides: dict[str, Any], corpu
     recipe = {
         "name": name, "method": method, "protocol": PROTOCOL, "overrides": overrides, "corpus": asdict(corpus),
         "samples": len(samples), "epochs": instance.config.epochs, "config": to_mapping(instance.config),
-        "wall_seconds": time.perf_counter() - started, "threads": threads, "torch": torch.__version__,
+        "wall_seconds": training_seconds(workdir), "threads": threads, "torch": torch.__version__,
         "machine": f"{platform.machine()} CPU",
         "command": f"python -m i2pbench.methods.matr.pretrain OUT --method {method} --name {name}" + "".join(f" --set {k}={json.dumps(v)}" for k, v in overrides.items()),
     }  # fmt: skip

@@ -68,10 +68,19 @@ def describe_weights(name: str) -> str:
         return f"weights {name} (no recipe found)"
     corpus = recipe["corpus"]
     where = f"methods/matr/weights/{folder.name}" if folder.parent == SHIPPED_DIR else str(folder)
+    start = recipe["overrides"].get("weights")
+    started = f" on top of the {total_epochs(start)} of weights {start}" if start else ""
     return (
         f"weights {recipe['name']} ({recipe['method']} pre-trained on {recipe['samples']} samples of {corpus['scenes']} procedural rooms, "
-        f"`i2pbench synth` seed {corpus['seed']}, {recipe['epochs']} epochs; {where}/RECIPE.md)"
+        f"`i2pbench synth` seed {corpus['seed']}, {recipe['epochs']} epochs{started}; {where}/RECIPE.md)"
     )
+
+
+def total_epochs(name: str) -> int:
+    """Epochs of pre-training behind weights `name`: their recipe's, plus those of the weights it started from."""
+    recipe = json.loads((weights_folder(name) / "recipe.json").read_text())
+    start = recipe["overrides"].get("weights")
+    return recipe["epochs"] + (total_epochs(start) if start else 0)
 
 
 def recorded_config(folder: Path) -> dict[str, Any]:
