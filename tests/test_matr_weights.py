@@ -25,7 +25,7 @@ from i2pbench.methods.matr.weights import load_weights, shipped_weights, weights
 
 REFERENCE = Path(__file__).parent / "data" / "matr_tiny"  # a weights folder too (no RECIPE: a test fixture)
 FIT = FitConfig(protocol="test", cell="weights", seed=0)
-RR_HELD_OUT = 0.2  # measured: see docs/methods/matr.md, "Shipped weights" (held-out rooms)
+RR_HELD_OUT = 0.2  # measured 0.25 on this room's 24 samples (room01 is the hardest of the 4 held-out rooms for matr)
 
 
 def mean(rows: list[dict], key: str) -> float:

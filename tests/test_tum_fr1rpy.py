@@ -12,7 +12,7 @@ from i2pbench.cli import app
 from i2pbench.reader import SampleReader
 
 METHODS = "identity-prior,render-match,matr"
-# Measured (docs/methods/matr.md, "On a real sequence"): matr IR 0.090, RR 0 at 10 cm; render-match RR 1.
+# Measured (docs/methods/matr.md, "On a real sequence"): matr IR 0.110, RR 0.222 at 10 cm; render-match RR 1.
 MATR_IR_FLOOR = 0.05  # the untrained network's IR is about 0.001: the fine-tuned weights must match real frames
 
 
