@@ -34,6 +34,7 @@ from .run_data import UNANSWERED, RunData
 
 UNITS = {"RMSE": "m", "RTE": "m", "RRE": "deg", "time": "ms"}
 POSE_TABLE_METRICS = ("IR", "RR", "RTE", "RRE")
+LABELS = {"edge_precision": "edge precision"}  # column titles of metrics without a unit
 # Stages the runner times for every method (the method's own stages come first in the runtime table).
 RUNNER_STAGES = ("predict", "pose")
 STAGE_LABELS = {"predict": "predict (all)", "pose": "pose (PnP)", "transfer": "transfer"}
@@ -264,13 +265,14 @@ def pose_error_tables(run: RunData, stats: SceneStats) -> list[Table]:
 
 def compact_tables(run: RunData, stats: SceneStats) -> list[Table]:
     """Tables 3, 5, 6 and 10: one table per compact paper table the protocol carries (its metrics,
-    scopes, venues), and a pooled IR/RR/RTE/RRE table (the supplement's mean over every cell) when none
-    of the compact tables, ablations included, is pooled. The ablations have their own layouts
+    scopes, venues), and a pooled IR/RR/RTE/RRE table (the supplement's mean over every cell; with the
+    edge precision when a row predicts edges) when none of the compact tables, ablations included, is pooled. The ablations have their own layouts
     (`ablations.py`)."""
     papers = [t for t in reference.paper_tables(run.published) if t.layout == "compact"]
     tables = [_compact(run, stats, paper.rows, f"paper_{_slug(paper.label)}", f"{paper.table}, one value per method", paper) for paper in papers if not paper.ablation]
     if not any(not r.cell and not r.dataset for paper in papers for r in paper.rows):
-        metrics = _shown(run, POSE_TABLE_METRICS)
+        edges = ("edge_precision",) if "edge_precision" in run.main and run.main["edge_precision"].notna().any() else ()
+        metrics = _shown(run, POSE_TABLE_METRICS + edges)
         tables.append(_compact(run, stats, [], "pooled", "Mean over every cell and test scene", None, metrics))
     return tables
 
@@ -384,7 +386,7 @@ def runtime_table(run: RunData) -> Table:
 
 def _metric_label(metric: str) -> str:
     unit = UNITS.get(metric)
-    return f"{metric}/{unit}" if unit else metric
+    return f"{metric}/{unit}" if unit else LABELS.get(metric, metric)
 
 
 def _slug(text: str) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -252,3 +253,17 @@ def test_every_shipped_protocol_renders_its_printed_rows_apart(name, tmp_path):
             if "(reported)" in line and line.startswith("|"):
                 assert "**" not in line and line.split("|")[1].strip().startswith("*")
     assert reported > 0  # the protocol's printed rows did show somewhere
+
+
+def test_pooled_table_shows_edge_precision_when_a_row_predicts_edges(tmp_path):
+    """The demo's pooled table: edge precision beside IR / RR for the rows that predict edges (the mean of
+    the scene means), N/A for the others; no such column in a run without predicted edges."""
+    rows = [row("hgi2p", "synth", scene, f, 0.4, 0.01, edge_precision=p) for scene, ps in (("room01", [0.9, 0.7]), ("room02", [1.0])) for f, p in enumerate(ps)]
+    rows += [row("matr", "synth", scene, 0, 0.3, 0.01) for scene in ("room01", "room02")]
+    table = _tables(_run_of("demo", tmp_path / "edges", rows, None))["pooled"]
+    [block] = table.blocks
+    assert [c.label for c in block.columns] == ["IR", "RR", "RTE/m", "RRE/deg", "edge precision"]
+    _, values = block_values(table, block.corner)
+    assert values["hgi2p"][-1] == pytest.approx((0.8 + 1.0) / 2) and math.isnan(values["matr"][-1])
+    plain = _tables(_run_of("demo", tmp_path / "plain", [r for r in rows if r["method"] == "matr"], None, methods=["matr"]))["pooled"]
+    assert [c.label for c in plain.blocks[0].columns] == ["IR", "RR", "RTE/m", "RRE/deg"]
