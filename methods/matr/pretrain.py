@@ -100,7 +100,7 @@ def training_seconds(workdir: Path) -> float:
     return sum(json.loads(line)["seconds"] for line in lines if line.strip())
 
 
-def pretrain(out: Path, method: str, name: str, overrides: dict[str, Any], corpus: Corpus = Corpus(), threads: int = 2, data: Path | None = None) -> Path:
+def pretrain(out: Path, method: str, name: str, overrides: dict[str, Any], corpus: Corpus = Corpus(), threads: int = 2, data: Path | None = None, device: str = "cpu") -> Path:
     """Run (or resume) the recipe for `method` with config `overrides`; returns the exported weights
     folder. `data`: the corpus already prepared elsewhere (the same rooms and settings), used as it is."""
     torch.set_num_threads(threads)
@@ -109,12 +109,12 @@ def pretrain(out: Path, method: str, name: str, overrides: dict[str, Any], corpu
     samples = corpus_samples(data)
     instance = create_method(method, overrides)
     workdir = out / "work" / f"{method}-{name}"
-    instance.fit(samples, FitConfig(protocol=PROTOCOL, cell="synth", seed=0), workdir)
+    instance.fit(samples, FitConfig(protocol=PROTOCOL, cell="synth", seed=0, device=device), workdir)
     recipe = {
         "name": name, "method": method, "protocol": PROTOCOL, "overrides": overrides, "corpus": asdict(corpus),
         "samples": len(samples), "epochs": instance.config.epochs, "config": to_mapping(instance.config),
         "wall_seconds": training_seconds(workdir), "threads": threads, "torch": torch.__version__,
-        "machine": f"{platform.machine()} CPU",
+        "machine": f"{platform.machine()} CPU" if device == "cpu" else f"{platform.machine()}, {torch.cuda.get_device_name(device)}",
         "command": f"python -m i2pbench.methods.matr.pretrain OUT --method {method} --name {name}" + "".join(f" --set {k}={json.dumps(v)}" for k, v in overrides.items()),
     }  # fmt: skip
     return export(workdir, out / "weights" / name, recipe)
@@ -132,10 +132,11 @@ def main() -> None:
     parser.add_argument("--name", default="synth-small", help="name of the exported weights folder")
     parser.add_argument("--set", dest="overrides", action="append", type=_assignment, default=[], help='a config field as KEY=JSON, e.g. --set preset="small"')
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="cpu", help="torch device of the training (cpu, cuda, cuda:1)")
     parser.add_argument("--data", type=Path, default=None, help="the corpus, already prepared with the recipe's settings (skips synth and prepare)")
     args = parser.parse_args()
     overrides = {"preset": "small", **dict(args.overrides)}
-    print(f"wrote {pretrain(args.out, args.method, args.name, overrides, threads=args.threads, data=args.data)}")
+    print(f"wrote {pretrain(args.out, args.method, args.name, overrides, threads=args.threads, data=args.data, device=args.device)}")
 
 
 if __name__ == "__main__":
