@@ -36,10 +36,9 @@ def cpu_seconds() -> float:
 def run_setting(args: tuple) -> dict:
     """Train `epochs` epochs with this setting in a fresh workdir; the best epoch's samples/s."""
     data, threads, workers, epochs = args
-    import json
-
     import torch
 
+    from i2pbench.methods.matr.checkpoint import read_log
     from i2pbench.methods.matr.config import MatrConfig
     from i2pbench.methods.matr.train import train
     from i2pbench.reader import SampleReader
@@ -51,7 +50,7 @@ def run_setting(args: tuple) -> dict:
         cpu, wall = cpu_seconds(), time.perf_counter()
         train(config, samples, Path(workdir))
         cpu, wall = cpu_seconds() - cpu, time.perf_counter() - wall
-        log = [json.loads(line) for line in (Path(workdir) / "train_log.jsonl").read_text().splitlines()]
+        log = read_log(Path(workdir))
     best = min(log, key=lambda r: r["seconds"])
     return {"samples_per_s": best["train_samples"] / best["seconds"], "cores": cpu / wall, "samples": best["train_samples"]}
 

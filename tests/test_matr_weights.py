@@ -38,16 +38,15 @@ def recorded(folder: Path) -> dict:
 
 @pytest.mark.parametrize("name", shipped_weights())
 def test_shipped_weights_match_their_recorded_training(name):
-    from i2pbench.methods.hgi2p.config import HgI2PConfig
-    from i2pbench.methods.hgi2p.model import HgI2PModel
+    from i2pbench.method import METHODS
 
     folder = weights_folder(name)
     stored = recorded(folder)
     recipe = json.loads((folder / "recipe.json").read_text())
-    config_cls, model_cls = {"matr": (MatrConfig, MatrModel), "hgi2p": (HgI2PConfig, HgI2PModel)}[recipe["method"]]
-    config = from_mapping(config_cls, stored["config"], name)
+    method = METHODS.get(recipe["method"])  # matr, or a method built on it (its own config and network)
+    config = from_mapping(method.Config, stored["config"], name)
     assert training_key(config) == stored["training_key"]
-    model = model_cls(config)
+    model = method.recipe.model(config)
     model.load_state_dict(load_weights(name, config))  # strict: every tensor of the network, nothing else
     assert recipe["name"] == name and recipe["epochs"] == config.epochs
     assert recipe["corpus"]["seed"] not in (0, HELD_OUT_SEED)  # neither the demo's rooms nor the held-out ones

@@ -31,7 +31,7 @@ from i2pbench.runplan import TrainSamples
 from i2pbench.segment import annotator_factory
 from i2pbench.synth import read_manifest, synthesize
 
-from .checkpoint import CONFIG_FILE, LOG_FILE, MODEL_FILE
+from .checkpoint import CONFIG_FILE, LOG_FILE, MODEL_FILE, read_log
 from .weights import total_epochs
 
 HELD_OUT_SEED = 2000  # procedural rooms never used in pre-training (nor in the demo, whose rooms are seed 0)
@@ -96,8 +96,7 @@ def export(workdir: Path, target: Path, recipe: dict[str, Any]) -> Path:
 
 def training_seconds(workdir: Path) -> float:
     """Wall seconds of the training's epochs, from its log (so a resumed training counts every epoch once)."""
-    lines = (workdir / LOG_FILE).read_text().splitlines()
-    return sum(json.loads(line)["seconds"] for line in lines if line.strip())
+    return sum(record["seconds"] for record in read_log(workdir))
 
 
 def pretrain(out: Path, method: str, name: str, overrides: dict[str, Any], corpus: Corpus = Corpus(), threads: int = 2, data: Path | None = None, device: str = "cpu") -> Path:
