@@ -30,6 +30,7 @@ CASES = {
     "i2pbench --help": "from i2pbench.cli import app; app(['--help'])",
     "i2pbench run --help": "from i2pbench.cli import app; app(['run', '--help'])",
     "i2pbench prepare --help": "from i2pbench.cli import app; app(['prepare', '--help'])",
+    "i2pbench prepare 7scenes --help": "from i2pbench.cli import app; app(['prepare', '7scenes', '--help'])",
 }
 FLOORS = {"python -c pass": "pass", "import typer.rich_utils": "import typer.rich_utils"}
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from .predictions import Prediction
 from .config import from_mapping
-from .registry import Registry
+from .plugins import METHODS
 from .sample import ImageDerived, Sample
 
 # Sample fields a method must not see at prediction time, and why.
@@ -173,9 +173,6 @@ class Method:
     def predict(self, view: SampleView, prior: np.ndarray) -> Prediction:
         """Correspondences (and optionally a pose) for one test sample, given the pose prior."""
         raise NotImplementedError
-
-
-METHODS: Registry[type[Method]] = Registry("method", Method, "i2pbench.methods", "i2pbench.methods")
 
 
 def create_method(name: str, config: Mapping[str, Any] | None = None) -> Method:

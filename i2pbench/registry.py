@@ -10,6 +10,10 @@ three places, in this order:
    "pkg.module:Mine"` in an outside package);
 3. **runtime registration**: `registry.register(cls)` (also usable as a class decorator).
 Two plug-ins of one kind with the same name are an error; an unknown name lists the known ones.
+
+`listing()` names and summarises the plug-ins without importing the built-ins (their sources are read,
+`plugin_index`), so a `--help` that lists them answers at once; `get(name)` imports only the module named like
+the plug-in, or else the one its sources say declares it.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from collections.abc import Iterator
 from typing import Generic, TypeVar
 
 from .errors import PluginError
+from .plugin_index import DeclaredPlugin, declared_plugins
 
 T = TypeVar("T", bound=type)
 
@@ -39,11 +44,27 @@ class Registry(Generic[T]):
     """The plug-ins of one kind: subclasses of `base` (with a non-empty `name`) found in `package`, in the
     entry-point group `group`, or registered at run time."""
 
-    def __init__(self, kind: str, base: type, package: str, group: str):
-        self.kind, self.base, self.package, self.group = kind, base, package, group
+    def __init__(self, kind: str, base: type | str, package: str, group: str):
+        """`base` is the class or its "module:Class" path, imported when first needed (`plugins` defines
+        every registry so, light to import)."""
+        self.kind, self._base, self.package, self.group = kind, base, package, group
         self._builtin: dict[str, T] | None = None
         self._broken: dict[str, str] = {}
         self._registered: dict[str, T] = {}
+        self._declared: dict[str, DeclaredPlugin] | None = None
+
+    @property
+    def base(self) -> type:
+        """The kind's base class (imported on first use when given as a path)."""
+        if isinstance(self._base, str):
+            module, _, qualname = self._base.partition(":")
+            self._base = getattr(importlib.import_module(module), qualname)
+        return self._base
+
+    @property
+    def base_name(self) -> str:
+        """The base class's name, known without importing it."""
+        return self._base.rpartition(":")[2] if isinstance(self._base, str) else self._base.__name__
 
     def _collect(self, module_name: str, found: dict[str, T]) -> None:
         try:
@@ -74,6 +95,20 @@ class Registry(Generic[T]):
             self._builtin = found
         return self._builtin
 
+    def declared(self) -> dict[str, DeclaredPlugin]:
+        """Name -> declaration of every built-in plug-in, read from the package's sources (not imported)."""
+        if self._declared is None:
+            self._declared = declared_plugins(self.package, self.base_name)
+        return self._declared
+
+    def listing(self) -> dict[str, str]:
+        """Name -> one-line summary of every plug-in, importing none of them: the built-ins' module
+        docstrings, an entry point's target, a registered class's docstring."""
+        summaries = {name: plugin.summary for name, plugin in self.declared().items()}
+        summaries |= {name: f"from {point.value}" for name, point in self._entry_points().items() if name not in summaries}
+        summaries |= {name: (cls.__doc__ or "").strip().split("\n")[0] for name, cls in self._registered.items()}
+        return dict(sorted(summaries.items()))
+
     def _entry_points(self) -> dict[str, importlib.metadata.EntryPoint]:
         return {ep.name: ep for ep in importlib.metadata.entry_points(group=self.group)}
 
@@ -103,9 +138,11 @@ class Registry(Generic[T]):
         modules that failed to import) otherwise."""
         if name in self._registered:
             return self._registered[name]
-        if self._builtin is None:  # fast path: the module named like the plug-in, without importing the rest
+        if self._builtin is None:  # fast path: the module named like the plug-in, else the one declaring it
             found: dict[str, T] = {}
             self._collect(f"{self.package}.{name.replace('-', '_')}", found)
+            if name not in found and name in self.declared():
+                self._collect(self.declared()[name].module, found)
             if name in found:
                 return found[name]
         builtin = self.builtin()

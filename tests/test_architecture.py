@@ -45,6 +45,11 @@ def data(tmp_path_factory) -> Path:
 # ---------------------------------------------------------------- plug-ins are discovered
 
 
+def forget(registry) -> None:
+    """Make a registry scan its package again (its imports and its reading of the sources)."""
+    registry._builtin = registry._declared = None
+
+
 @pytest.fixture()
 def dropped_in(request):
     """Write a module into one of the installed plug-in folders (removed afterwards) and forget the registry's scan."""
@@ -55,8 +60,8 @@ def dropped_in(request):
         path = REPO / folder / f"{name}.py"
         path.write_text(textwrap.dedent(text))
         written.append(path)
-        registry._builtin = None
-        request.addfinalizer(lambda: setattr(registry, "_builtin", None))
+        forget(registry)
+        request.addfinalizer(lambda: forget(registry))
         return name
 
     yield drop
@@ -135,8 +140,9 @@ def test_a_dropped_in_dataset_module_gets_its_prepare_command_and_synth_layout(d
                 (Path(rawdir) / f"scene{{index}}").mkdir()
                 return {{"name": f"scene{{index}}"}}
         ''', CONVERTERS)
-    LAYOUTS._builtin = None
+    forget(LAYOUTS)
     assert name in CONVERTERS.names() and name in LAYOUTS.names()
+    assert CONVERTERS.listing()[name] == "A toy dataset: a folder of scenes whose frames the converter renders from i2pbench.toy."
     runner = CliRunner()
     synth = runner.invoke(app, ["synth", str(tmp_path / "raw"), "--layout", name, "--scenes", "1", "--frames", "2"])
     assert synth.exit_code == 0, synth.output
@@ -145,7 +151,15 @@ def test_a_dropped_in_dataset_module_gets_its_prepare_command_and_synth_layout(d
     done = runner.invoke(app, ["prepare", name, "--raw", str(tmp_path / "raw"), "--out", str(tmp_path / "data"), "--frames", "3", "--quiet", "--pairing", "single"])
     assert done.exit_code == 0, done.output
     assert "3 samples written" in done.output
-    LAYOUTS._builtin = None
+    forget(LAYOUTS)
+
+
+@pytest.mark.parametrize("registry", [METHODS, CONVERTERS, LAYOUTS, SEGMENTERS], ids=lambda r: r.kind)
+def test_reading_the_sources_finds_the_plugins_that_importing_finds(registry):
+    declared, imported = registry.declared(), registry.builtin()
+    assert sorted(declared) == sorted(imported) and len(imported) >= 3
+    assert {name: plugin.module for name, plugin in declared.items()} == {name: cls.__module__ for name, cls in imported.items()}
+    assert list(registry.listing()) == registry.names()
 
 
 def _fake_distribution(root: Path, group: str, entry: str, module: str, code: str) -> None:
@@ -186,6 +200,7 @@ def test_entry_point_plugins_of_an_outside_distribution_are_found(tmp_path, monk
         ''')
     monkeypatch.syspath_prepend(str(tmp_path))
     assert "outside-method" in METHODS.names() and METHODS.get("outside-method").__module__ == module
+    assert METHODS.listing()["outside-method"] == f"from {module}:Outside"  # listed without importing it
     labels = SEGMENTERS.get("halves")().segment(np.zeros((4, 6, 3), np.uint8))
     assert labels.tolist() == [[1, 1, 1, 2, 2, 2]] * 4
     with pytest.raises(PluginError, match="unknown method 'nothing-like-it'; known: .*outside-method"):

@@ -57,6 +57,23 @@ def test_importing_the_cli_imports_no_heavy_library():
     assert sorted(loaded.intersection(HEAVY)) == []
 
 
+def test_prepare_help_lists_every_converter_without_importing_one():
+    code = ("import sys, io, contextlib\nfrom i2pbench.cli import app\nout = io.StringIO()\n"
+            "with contextlib.redirect_stdout(out):\n    try:\n        app(['prepare', '--help'])\n    except SystemExit:\n        pass\n"
+            "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in HEAVY or m.startswith('i2pbench.datasets') or m == 'i2pbench.plugins')))\n"
+            "print(out.getvalue())")
+    done = subprocess.run([sys.executable, "-c", f"HEAVY = {HEAVY!r}\n" + code], capture_output=True, text=True, check=True, timeout=120, env={**os.environ, "COLUMNS": "200"})
+    imported, text = done.stdout.split("\n", 1)
+    assert imported == "i2pbench.plugins"  # the registry was asked (the probe sees it), no converter nor heavy library came in
+    rows = {line.strip("│ ").split()[0]: line for line in text.splitlines() if line.startswith("│ ")}
+    from i2pbench.plugins import CONVERTERS
+
+    assert {"7scenes", "kitti", "tum", "scannet", "rgbdv2", "rgbd-folder"} <= set(CONVERTERS.names())
+    for name in CONVERTERS.names():
+        module_doc = inspect.getdoc(inspect.getmodule(CONVERTERS.get(name))).splitlines()[0]
+        assert module_doc.split()[1] in rows[name], f"{name}: its row does not show its module's summary"
+
+
 def test_a_dataset_prepare_help_still_lists_its_own_options():
     text = cli("prepare", "kitti", "--help")
     assert "--camera" in text and "--fuse-scans" in text and "--raw" in text

@@ -1,6 +1,6 @@
 """`i2pbench prepare DATASET --raw ROOT --out DATA [options]`: convert a raw dataset into I2P samples.
 
-One sub-command per dataset converter (`i2pbench.convert.CONVERTERS`), built when asked for: its options
+One sub-command per dataset converter (`i2pbench.plugins.CONVERTERS`), built when asked for: its options
 are the fields of `PrepareConfig` (shared by every dataset), of `ExecutorConfig` and of the converter's own
 `Options` dataclass, with the help their docstrings give (`i2pbench.cli_options`). Nothing here is per
 dataset.
@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from ..cli_options import command_from_parameters, dataclass_parameters, given
 from . import domain_errors
@@ -53,17 +53,32 @@ def dataset_command(name: str) -> typer.Typer:
 
 
 class PrepareGroup(TyperGroup):
-    """`prepare`: a sub-command per registered dataset converter."""
+    """`prepare`: a sub-command per registered dataset converter. Its help lists them from the registry's
+    listing (names and summaries read from the sources, no converter imported); a dataset's own command,
+    whose options come from its converter, is built when it is run or its help is asked for."""
+
+    listed: dict[str, str] | None = None  # name -> summary while the group's help lists the commands
 
     def list_commands(self, ctx) -> list[str]:
-        from ..convert import CONVERTERS
+        from ..plugins import CONVERTERS
 
-        return CONVERTERS.names()
+        return list(self.listed or CONVERTERS.listing())
+
+    def format_help(self, ctx, formatter) -> None:
+        from ..plugins import CONVERTERS
+
+        self.listed = CONVERTERS.listing()
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self.listed = None
 
     def get_command(self, ctx, name: str):
-        from ..convert import CONVERTERS
         from ..errors import PluginError
+        from ..plugins import CONVERTERS
 
+        if self.listed is not None:
+            return TyperCommand(name, short_help=self.listed.get(name, ""))
         try:
             CONVERTERS.get(name)
         except PluginError as exc:

@@ -19,7 +19,7 @@ import numpy as np
 from ..frames import RGBDFrame
 from ..config import from_mapping
 from ..errors import ConversionError
-from ..registry import Registry
+from ..plugins import CONVERTERS  # noqa: F401 (re-exported; every registry is defined in `plugins`)
 from .cloud import fuse_depth_frames
 from .config import PrepareConfig
 from .pairing import make_tasks
@@ -106,6 +106,3 @@ class Converter:
     def parameters(self) -> dict[str, Any]:
         """Dataset-specific options, as stored with the samples."""
         return asdict(self.options)
-
-
-CONVERTERS: Registry[type[Converter]] = Registry("dataset", Converter, "i2pbench.datasets", "i2pbench.datasets")

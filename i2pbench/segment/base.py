@@ -17,7 +17,7 @@ import numpy as np
 from skimage.segmentation import relabel_sequential
 
 from ..config import from_mapping
-from ..registry import Registry
+from ..plugins import SEGMENTERS
 
 class Segmenter(ABC):
     """Base class: subclasses set `name` and `Config` (a dataclass) and implement `_segment`."""
@@ -45,9 +45,6 @@ class Segmenter(ABC):
     @abstractmethod
     def _segment(self, image: np.ndarray, files: Mapping[str, str]) -> np.ndarray:
         """Labels (any non-negative integers, 0 = none) of the image's pixels."""
-
-
-SEGMENTERS: Registry[type[Segmenter]] = Registry("segmenter", Segmenter, "i2pbench.segment.segmenters", "i2pbench.segmenters")
 
 
 def make_segmenter(name: str, options: dict[str, Any] | None = None) -> Segmenter:

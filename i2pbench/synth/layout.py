@@ -12,7 +12,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..registry import Registry
+from ..plugins import LAYOUTS  # noqa: F401 (re-exported; every registry is defined in `plugins`)
 from .config import SynthConfig
 
 
@@ -33,6 +33,3 @@ class SynthLayout:
         0-4 they were made with (the synthetic data stays byte-identical); others use a hash of the name."""
         code = zlib.crc32(cls.name.encode()) if cls.seed_code is None else cls.seed_code
         return np.random.default_rng([seed, index, code])
-
-
-LAYOUTS: Registry[type[SynthLayout]] = Registry("synthetic layout", SynthLayout, "i2pbench.datasets", "i2pbench.synth_layouts")
