@@ -12,6 +12,13 @@ Every item yields an `Outcome`: a task's exception does not propagate, it is ret
 traceback) for the caller to record or re-raise (`Outcome.result()`). `setup(*setup_args)` runs once in
 every worker before its first task (e.g. loading a model or a converter into a module global that the
 task reads); `resources(item)` gives Ray's per-task resources (e.g. `{"num_gpus": 1}`).
+
+`driver_works=True` makes this process one of the `workers` (for tasks that may run in the caller, such as
+`prepare`'s parts; never a method under test, which must stay isolated): `workers - 1` processes or Ray
+workers each hold one task at a time, handed the next one as they finish (from the back end's completion
+thread), and this process runs the next item itself whenever it is free. It starts working at once,
+while its helpers still import their modules (about a second each), and the helpers' share is taken in
+turn with its own, so the last tasks end together.
 """
 
 from __future__ import annotations
@@ -20,8 +27,10 @@ import ctypes
 import multiprocessing
 import os
 import pickle
+import queue
 import signal
 import sys
+import threading
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -128,11 +137,95 @@ def _local(task, items: Sequence, setup, setup_args) -> Iterator[Outcome]:
         yield Outcome(k, item, *_guarded(task, item))
 
 
-def _process(task, items: Sequence, workers: int, setup, setup_args, ordered: bool) -> Iterator[Outcome]:
-    context = multiprocessing.get_context("spawn")
-    pool = context.Pool(min(workers, len(items)), initializer=_worker_init, initargs=(os.getpid(), setup, setup_args))
+class _Feed:
+    """The items not handed out yet, shared by this process and the back end's completion threads."""
+
+    def __init__(self, items: Sequence):
+        self._items = iter(enumerate(items))
+        self._lock = threading.Lock()
+
+    def take(self) -> tuple[int, Any] | None:
+        with self._lock:
+            return next(self._items, None)
+
+    def close(self) -> None:
+        """Hand out nothing more (a stopped run: no completion may start another task)."""
+        with self._lock:
+            self._items = iter(())
+
+
+Finished = Callable[[tuple[Any, BaseException | None, str]], None]
+
+
+def _shared_with_driver(task, items: Sequence, helpers: int, submit: Callable[[int, Any, Finished], None], setup, setup_args, ordered: bool) -> Iterator[Outcome]:
+    """`items` run by `helpers` workers of a back end and by this process (see the module docstring).
+    `submit(k, item, finished)` starts item k on a free helper and has `finished(result)` called (from any
+    thread) when it ends; a dispatching thread here then hands that helper the next item, so no back-end
+    thread submits work itself."""
+    feed, done, freed = _Feed(items), queue.SimpleQueue(), queue.SimpleQueue()
+
+    def start_next() -> None:
+        taken = feed.take()
+        if taken is not None:
+            k, item = taken
+            submit(k, item, lambda result: (done.put(Outcome(k, item, *result)), freed.put(True)))
+
+    def dispatch() -> None:
+        while freed.get():
+            start_next()
+
+    dispatcher = threading.Thread(target=dispatch, name="driver-works-dispatch", daemon=True)
+    dispatcher.start()
+    ready: dict[int, Outcome] = {}
+    next_index = 0
     try:
-        if ordered:  # in item order, at most 2 x workers in flight (results of later items wait in memory)
+        first = feed.take()  # this process's first item, taken before the helpers (still starting) get theirs
+        for _ in range(helpers):
+            freed.put(True)
+        if setup is not None:
+            setup(*setup_args)
+        k, item = first
+        ready[k] = Outcome(k, item, *_guarded(task, item))
+        while next_index < len(items):
+            while not done.empty():
+                outcome = done.get()
+                ready[outcome.index] = outcome
+            emit = [k for k in ready if not ordered or k == next_index]
+            while ordered and next_index + len(emit) in ready:
+                emit.append(next_index + len(emit))
+            for k in emit:
+                next_index += 1
+                yield ready.pop(k)
+            if next_index == len(items):
+                break
+            taken = feed.take()
+            if taken is not None:
+                k, item = taken
+                ready[k] = Outcome(k, item, *_guarded(task, item))
+            elif not emit:
+                outcome = done.get()  # this process has nothing left to run: wait for a helper
+                ready[outcome.index] = outcome
+    finally:
+        feed.close()
+        freed.put(False)
+        dispatcher.join()
+
+
+def _process(task, items: Sequence, workers: int, setup, setup_args, ordered: bool, driver_works: bool = False) -> Iterator[Outcome]:
+    context = multiprocessing.get_context("spawn")
+    helpers = min(workers - 1, len(items) - 1) if driver_works else min(workers, len(items))
+    if helpers == 0:
+        yield from _local(task, items, setup, setup_args)
+        return
+    pool = context.Pool(helpers, initializer=_worker_init, initargs=(os.getpid(), setup, setup_args))
+    try:
+        if driver_works:
+
+            def submit(k: int, item: Any, finished: Finished) -> None:
+                pool.apply_async(_guarded, (task, item), callback=finished, error_callback=lambda exc: finished((None, exc, "")))
+
+            yield from _shared_with_driver(task, items, helpers, submit, setup, setup_args, ordered)
+        elif ordered:  # in item order, at most 2 x workers in flight (results of later items wait in memory)
             pending: deque = deque()
             todo = iter(enumerate(items))
             for k, item in todo:
@@ -148,11 +241,8 @@ def _process(task, items: Sequence, workers: int, setup, setup_args, ordered: bo
         else:
             for k, (value, exc, text) in pool.imap_unordered(_indexed, [(k, task, item) for k, item in enumerate(items)]):
                 yield Outcome(k, items[k], value, exc, text)
-        pool.close()
-    except BaseException:
+    finally:  # every outcome is in (or the run stopped): nothing is left for a worker to finish
         pool.terminate()
-        raise
-    finally:
         pool.join()
 
 
@@ -161,8 +251,52 @@ def _indexed(job: tuple[int, Callable, Any]) -> tuple[int, tuple]:
     return k, _guarded(task, item)
 
 
-def _ray(task, items: Sequence, config: ExecutorConfig, setup, setup_args, ordered: bool, resources) -> Iterator[Outcome]:
+def _ray_result(future) -> tuple[Any, BaseException | None, str]:
+    """The (value, exception, traceback) of a finished Ray task's future (`_indexed`'s, or a Ray error)."""
+    try:
+        return future.result()[1]
+    except Exception as exc:  # the task never ran to its end (its worker died, Ray stopped)
+        return None, exc, traceback.format_exc()
+
+
+def _ray_shared(ray, task, items: Sequence, config: ExecutorConfig, setup, setup_args, ordered: bool, resources) -> Iterator[Outcome]:
+    """`driver_works` on Ray: `workers - 1` Ray workers (actors when there is a `setup`) beside this process."""
+    helpers = min(config.workers - 1, len(items) - 1)
+    if helpers == 0:
+        yield from _local(task, items, setup, setup_args)
+        return
+    actors = [ray.remote(_RayWorker).remote(setup, setup_args) for _ in range(helpers)] if setup is not None else []
+    free: queue.SimpleQueue = queue.SimpleQueue()
+    for actor in actors:
+        free.put(actor)
+    remote = ray.remote(_indexed)
+
+    def submit(k: int, item: Any, finished: Finished) -> None:
+        if actors:
+            actor = free.get()
+            ref = actor.run.remote(k, task, item)
+        else:
+            actor, ref = None, remote.options(**(resources(item) if resources else {})).remote((k, task, item))
+
+        def ended(future) -> None:
+            if actor is not None:
+                free.put(actor)
+            finished(_ray_result(future))
+
+        ref.future().add_done_callback(ended)
+
+    try:
+        yield from _shared_with_driver(task, items, helpers, submit, setup, setup_args, ordered)
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+
+
+def _ray(task, items: Sequence, config: ExecutorConfig, setup, setup_args, ordered: bool, resources, driver_works: bool = False) -> Iterator[Outcome]:
     ray = ensure_ray(config)
+    if driver_works:
+        yield from _ray_shared(ray, task, items, config, setup, setup_args, ordered, resources)
+        return
     if setup is not None:  # per-worker state: one actor per worker, each set up once
         actor = ray.remote(_RayWorker)
         actors = [actor.remote(setup, setup_args) for _ in range(min(config.workers, len(items)))]
@@ -222,16 +356,17 @@ def map_tasks(
     setup_args: tuple = (),
     ordered: bool = False,
     resources: Callable[[T], dict[str, float]] | None = None,
+    driver_works: bool = False,
 ) -> Iterator[Outcome[T, R]]:
     """An `Outcome` for every item, on the configured back end: in item order with `ordered` (as each
     finishes otherwise). `task`, `setup` and the items must be picklable (module-level) for `process` and
-    `ray`; see the module docstring."""
+    `ray`; with `driver_works` this process is one of the workers. See the module docstring."""
     items = list(items)
     if not items:
         return
     if config.executor == "local":
         yield from _local(task, items, setup, setup_args)
     elif config.executor == "process":
-        yield from _process(task, items, config.workers, setup, setup_args, ordered)
+        yield from _process(task, items, config.workers, setup, setup_args, ordered, driver_works)
     else:
-        yield from _ray(task, items, config, setup, setup_args, ordered, resources)
+        yield from _ray(task, items, config, setup, setup_args, ordered, resources, driver_works)

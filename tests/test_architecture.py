@@ -271,6 +271,44 @@ def test_every_back_end_returns_failures_as_outcomes(executor):
         failed.result()
 
 
+_SET_UP: dict[str, str] = {}
+
+
+def _remember(tag: str) -> None:
+    _SET_UP["tag"] = tag
+
+
+def _pid_and_tag_after_a_while(x: int) -> tuple[int, int, str]:
+    if x == 5:
+        raise ValueError("five is not allowed")
+    time.sleep(0.3)
+    return x, os.getpid(), _SET_UP.get("tag", "")
+
+
+@pytest.mark.parametrize("executor", ["process", "ray"])
+@pytest.mark.parametrize("ordered", [True, False], ids=["ordered", "unordered"])
+def test_the_driver_works_beside_its_helpers(executor, ordered):
+    """With driver_works, 2 workers are this process and one helper: both run items (this process its
+    first), each after the setup, every item once (in item order when ordered), failures as outcomes."""
+    if executor == "ray":
+        pytest.importorskip("ray")
+    _SET_UP.clear()
+    outcomes = list(map_tasks(_pid_and_tag_after_a_while, range(10), ExecutorConfig(executor, 2), setup=_remember, setup_args=("ready",), ordered=ordered, driver_works=True))
+    indices = [o.index for o in outcomes]
+    assert indices == list(range(10)) if ordered else sorted(indices) == list(range(10))
+    values = {o.index: o.value for o in outcomes if o.ok}
+    assert sorted(values) == [0, 1, 2, 3, 4, 6, 7, 8, 9] and all(v[0] == k and v[2] == "ready" for k, v in values.items())
+    pids = {v[1] for v in values.values()}
+    assert values[0][1] == os.getpid() and len(pids) == 2
+    failed = next(o for o in outcomes if o.index == 5)
+    assert isinstance(failed.exception, ValueError) and "five is not allowed" in failed.traceback
+
+
+def test_the_driver_alone_when_one_worker_is_asked_for():
+    outcomes = list(map_tasks(_pid_and_tag_after_a_while, range(3), ExecutorConfig("process", 1), setup=_remember, setup_args=("alone",), driver_works=True))
+    assert [o.value[1:] for o in outcomes] == [(os.getpid(), "alone")] * 3
+
+
 @pytest.mark.e2e
 def test_process_and_ray_runs_equal_the_local_run(data, tmp_path):
     pytest.importorskip("ray")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import pandas as pd  # imported here, not on first use: the workers' forkserver preloads this module
+import pyarrow as pa
 
 from ..geometry import invert, pixel_index, project, seed_for
 from .config import PrepareConfig
@@ -54,7 +54,7 @@ class VoxelGrid:
     a time give exactly the result of downsampling their union at once (Open3D's voxel_down_sample
     anchors its grid at each cloud's minimum, so per-frame results could not be merged exactly)
     while only per-voxel sums are kept in memory. Per frame: one hash of the voxel keys
-    (`pandas.factorize`) and one `np.bincount` per coordinate and colour channel over contiguous
+    (Arrow's `dictionary_encode`) and one `np.bincount` per coordinate and colour channel over contiguous
     float64 weights; sums are float64, so colour sums are exact and voxels come in the order of their
     first point.
     """
@@ -70,7 +70,8 @@ class VoxelGrid:
     def _reduce(keys: np.ndarray, columns) -> tuple[np.ndarray, np.ndarray]:
         """Unique keys in order of first occurrence, and per key the sums of each column (plus a count
         row when `columns` has 6 rows)."""
-        inverse, unique = pd.factorize(keys)  # hashing: twice as fast as np.unique's sort
+        encoded = pa.array(keys).dictionary_encode()  # hashing, in order of first occurrence: faster than np.unique's sort
+        inverse, unique = encoded.indices.to_numpy(), encoded.dictionary.to_numpy()
         sums = np.empty((7, len(unique)))
         for k, column in enumerate(columns):
             sums[k] = np.bincount(inverse, np.ascontiguousarray(column, np.float64), len(unique))

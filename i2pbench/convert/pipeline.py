@@ -269,7 +269,7 @@ def _run_parts(jobs: list[PartJob], writer: DatasetWriter, executor: ExecutorCon
     remaining = Counter(job.scene for job in jobs)
     done: dict[str, list[PartResult]] = {}
     pids: set[int] = set()
-    outcomes = map_tasks(write_part, jobs, executor, setup=init_worker, setup_args=setup_args, ordered=True)
+    outcomes = map_tasks(write_part, jobs, executor, setup=init_worker, setup_args=setup_args, ordered=True, driver_works=True)
     try:
         with closing(outcomes), tqdm(total=sum(job.frames for job in jobs), desc=writer.dataset, unit="frame", disable=not progress) as bar:
             for outcome in outcomes:
