@@ -253,7 +253,7 @@ def prepare(
         del todo[scene]
     jobs = [job for scene, tasks in todo.items() for job in part_jobs(writer, scene, tasks, config.strict)]
     summary.tasks = len(jobs)
-    _run_parts(jobs, writer, executor, (converter, config, annotator, executor.executor != "local"), summary, progress)
+    _run_parts(jobs, writer, executor, (converter, config, annotator, 1 if executor.executor == "local" else executor.workers), summary, progress)
     summary.mixed_parameters = list(writer.manifest.get("mixed_parameters", []))
     if summary.n_samples == 0 and not summary.reused:
         raise ConversionError(nothing_written(converter, summary))
@@ -264,8 +264,10 @@ def _run_parts(jobs: list[PartJob], writer: DatasetWriter, executor: ExecutorCon
     """Write the parts on the executor's workers, in any number at once, and commit each scene here, in
     scene order, once its last part is in. On a failure the scenes before it stay committed and every
     later scene's temporary files are removed (the workers are stopped first)."""
+    import cv2
     from tqdm import tqdm
 
+    opencv_threads = cv2.getNumThreads()  # this process works as one of the workers: init_worker may lower it
     remaining = Counter(job.scene for job in jobs)
     done: dict[str, list[PartResult]] = {}
     pids: set[int] = set()
@@ -289,6 +291,7 @@ def _run_parts(jobs: list[PartJob], writer: DatasetWriter, executor: ExecutorCon
         raise
     finally:
         summary.workers = len(pids)
+        cv2.setNumThreads(opencv_threads)
 
 
 def parallelism(summary: PrepareSummary, executor: ExecutorConfig) -> tuple[str, str | None]:

@@ -160,13 +160,16 @@ class TaskRunner:
 _WORKER: TaskRunner | None = None
 
 
-def init_worker(converter: Converter, config: PrepareConfig, annotator: Callable[[], Annotator] | None, in_worker: bool) -> None:
-    """Set up this process's TaskRunner (once per worker, or once in this process for `local`)."""
+def init_worker(converter: Converter, config: PrepareConfig, annotator: Callable[[], Annotator] | None, workers: int) -> None:
+    """Set up this process's TaskRunner (once per worker, or once in this process for `local`, whose
+    `workers` is 1). With several workers on one machine each gets its share of the cores for OpenCV's
+    threads (one on two cores with two workers), so they do not contend."""
     global _WORKER
-    if in_worker:  # the workers share the cores: OpenCV threads would only contend with each other
+    if workers > 1:
         import cv2
 
-        cv2.setNumThreads(1)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        cv2.setNumThreads(max(1, cores // workers))
     _WORKER = TaskRunner(converter, config, annotator)
 
 
