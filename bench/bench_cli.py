@@ -1,6 +1,6 @@
-"""How fast the command line answers: `import i2pbench.cli`, `i2pbench --help`, `i2pbench run --help` and
-`i2pbench prepare --help` (which lists the dataset converters, so it imports them), each in a fresh
-interpreter, for this tree and for a baseline revision side by side, interleaved round by round; the
+"""How fast the command line answers: `import i2pbench.cli`, `i2pbench --help`, `i2pbench run --help`,
+`i2pbench prepare --help` (which lists the dataset converters from their sources) and `i2pbench prepare
+7scenes --help` (which imports that converter for its options), each in a fresh interpreter, for this tree and for a baseline revision side by side, interleaved round by round; the
 best round of each is reported (wall time, and the child's CPU time, which a loaded machine disturbs
 less). Floors beside them: a bare interpreter, and `import typer.rich_utils` (what any Typer CLI with
 rich help panels pays). Run:

@@ -13,17 +13,11 @@ plug-ins (`Registry.listing`) without importing numpy or a converter.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from .registry import Registry
 
-if TYPE_CHECKING:
-    from .convert.base import Converter
-    from .method import Method
-    from .segment.base import Segmenter
-    from .synth.layout import SynthLayout
-
-METHODS: Registry[type[Method]] = Registry("method", "i2pbench.method:Method", "i2pbench.methods", "i2pbench.methods")
-CONVERTERS: Registry[type[Converter]] = Registry("dataset", "i2pbench.convert.base:Converter", "i2pbench.datasets", "i2pbench.datasets")
-LAYOUTS: Registry[type[SynthLayout]] = Registry("synthetic layout", "i2pbench.synth.layout:SynthLayout", "i2pbench.datasets", "i2pbench.synth_layouts")
-SEGMENTERS: Registry[type[Segmenter]] = Registry("segmenter", "i2pbench.segment.base:Segmenter", "i2pbench.segment.segmenters", "i2pbench.segmenters")
+# Each registry holds the subclasses of the base class its path names (not imported here: the base
+# modules import this one).
+METHODS = Registry("method", "i2pbench.method:Method", "i2pbench.methods", "i2pbench.methods")
+CONVERTERS = Registry("dataset", "i2pbench.convert.base:Converter", "i2pbench.datasets", "i2pbench.datasets")
+LAYOUTS = Registry("synthetic layout", "i2pbench.synth.layout:SynthLayout", "i2pbench.datasets", "i2pbench.synth_layouts")
+SEGMENTERS = Registry("segmenter", "i2pbench.segment.base:Segmenter", "i2pbench.segment.segmenters", "i2pbench.segmenters")

@@ -156,6 +156,7 @@ def test_a_dropped_in_dataset_module_gets_its_prepare_command_and_synth_layout(d
 
 @pytest.mark.parametrize("registry", [METHODS, CONVERTERS, LAYOUTS, SEGMENTERS], ids=lambda r: r.kind)
 def test_reading_the_sources_finds_the_plugins_that_importing_finds(registry):
+    assert registry.base.__name__ == registry.base_name  # the base class its path names
     declared, imported = registry.declared(), registry.builtin()
     assert sorted(declared) == sorted(imported) and len(imported) >= 3
     assert {name: plugin.module for name, plugin in declared.items()} == {name: cls.__module__ for name, cls in imported.items()}
