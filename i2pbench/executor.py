@@ -168,7 +168,11 @@ def _shared_with_driver(task, items: Sequence, helpers: int, submit: Callable[[i
         taken = feed.take()
         if taken is not None:
             k, item = taken
-            submit(k, item, lambda result: (done.put(Outcome(k, item, *result)), freed.put(True)))
+            try:
+                submit(k, item, lambda result: (done.put(Outcome(k, item, *result)), freed.put(True)))
+            except Exception as exc:  # e.g. an item Ray cannot pickle: its outcome, and the helper stays free
+                done.put(Outcome(k, item, None, exc, traceback.format_exc()))
+                freed.put(True)
 
     def dispatch() -> None:
         while freed.get():

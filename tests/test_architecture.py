@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -303,6 +304,24 @@ def test_the_driver_works_beside_its_helpers(executor, ordered):
     assert values[0][1] == os.getpid() and len(pids) == 2
     failed = next(o for o in outcomes if o.index == 5)
     assert isinstance(failed.exception, ValueError) and "five is not allowed" in failed.traceback
+
+
+@pytest.mark.parametrize("executor", ["process", "ray"])
+def test_an_item_a_helper_cannot_take_is_a_failed_outcome_and_the_rest_run(executor):
+    """Item 1 goes to the helper (this process takes item 0 first); a lock cannot be pickled to it: a
+    failed outcome (Ray refuses it at submission, the pool when it sends it), and nothing waits for it."""
+    if executor == "ray":
+        pytest.importorskip("ray")
+    items = [1, threading.Lock(), 3, 4, 5, 6, 7, 8]
+    outcomes = list(map_tasks(_value_after_a_while, items, ExecutorConfig(executor, 2), ordered=True, driver_works=True))
+    assert [o.index for o in outcomes] == list(range(8))
+    assert [o.value for o in outcomes if o.index != 1] == [1, 3, 4, 5, 6, 7, 8]
+    assert not outcomes[1].ok and "pickle" in f"{outcomes[1].exception} {outcomes[1].traceback}".lower()
+
+
+def _value_after_a_while(x):
+    time.sleep(0.2)
+    return x
 
 
 def test_the_driver_alone_when_one_worker_is_asked_for():
