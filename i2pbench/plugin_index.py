@@ -21,7 +21,7 @@ class DeclaredPlugin:
 
     name: str
     module: str  # dotted name of the module defining the class
-    summary: str  # first line of that module's docstring ('' without one)
+    summary: str  # first paragraph of that module's docstring, on one line ('' without one)
 
 
 @dataclass(frozen=True)
@@ -68,14 +68,19 @@ def _base_name(node: ast.expr) -> str:
     return node.attr if isinstance(node, ast.Attribute) else node.id if isinstance(node, ast.Name) else ""
 
 
+def summary_of(docstring: str | None) -> str:
+    """A docstring's first paragraph on one line (a code span that wraps stays whole)."""
+    return " ".join((docstring or "").strip().split("\n\n")[0].split())
+
+
 def _classes(tree: ast.Module, module: str) -> Iterator[tuple[str, _ClassSource]]:
     """(class name, what the plug-in rule needs of it) for each top-level class of a parsed module."""
-    summary = (ast.get_docstring(tree) or "").strip().splitlines()
+    summary = summary_of(ast.get_docstring(tree))
     constants = _assigned(tree.body)
     for node in tree.body:
         if isinstance(node, ast.ClassDef):
             plugin_name = _string(_assigned(node.body).get("name"), constants) or None
-            yield node.name, _ClassSource(tuple(_base_name(b) for b in node.bases), plugin_name, module, summary[0] if summary else "")
+            yield node.name, _ClassSource(tuple(_base_name(b) for b in node.bases), plugin_name, module, summary)
 
 
 def declared_plugins(package: str, base_name: str) -> dict[str, DeclaredPlugin]:

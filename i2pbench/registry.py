@@ -26,7 +26,7 @@ from collections.abc import Iterator
 from typing import Generic, TypeVar
 
 from .errors import PluginError
-from .plugin_index import DeclaredPlugin, declared_plugins
+from .plugin_index import DeclaredPlugin, declared_plugins, summary_of
 
 T = TypeVar("T", bound=type)
 
@@ -106,7 +106,7 @@ class Registry(Generic[T]):
         docstrings, an entry point's target, a registered class's docstring."""
         summaries = {name: plugin.summary for name, plugin in self.declared().items()}
         summaries |= {name: f"from {point.value}" for name, point in self._entry_points().items() if name not in summaries}
-        summaries |= {name: (cls.__doc__ or "").strip().split("\n")[0] for name, cls in self._registered.items()}
+        summaries |= {name: summary_of(cls.__doc__) for name, cls in self._registered.items()}
         return dict(sorted(summaries.items()))
 
     def _entry_points(self) -> dict[str, importlib.metadata.EntryPoint]:

@@ -72,6 +72,7 @@ def test_prepare_help_lists_every_converter_without_importing_one():
     for name in CONVERTERS.names():
         module_doc = inspect.getdoc(inspect.getmodule(CONVERTERS.get(name))).splitlines()[0]
         assert module_doc.split()[1] in rows[name], f"{name}: its row does not show its module's summary"
+    assert "<scene>/{TrainSplit.txt" in rows["7scenes"] and "depth.png, pose.txt}}" in rows["7scenes"]  # the wrapped code span whole
 
 
 def test_a_dataset_prepare_help_still_lists_its_own_options():

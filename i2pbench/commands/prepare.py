@@ -17,6 +17,7 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 from ..cli_options import command_from_parameters, dataclass_parameters, given
+from ..plugin_index import summary_of
 from . import domain_errors
 
 
@@ -40,7 +41,7 @@ def dataset_command(name: str) -> typer.Typer:
     clash = sorted({p.name for p in own} & {p.name for p in shared})
     if clash:
         raise typer.BadParameter(f"dataset {name}: option(s) {clash} of {converter.Options.__name__} clash with prepare's own options")
-    summary = (inspect.getdoc(inspect.getmodule(converter)) or name).splitlines()[0]
+    summary = summary_of(inspect.getdoc(inspect.getmodule(converter))) or name
     app = typer.Typer(add_completion=False, rich_markup_mode="markdown")
     app.command(
         name,
